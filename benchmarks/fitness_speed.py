@@ -1,6 +1,6 @@
 """Seconds per generation of model-based fitness at the paper's cart-pole scale.
 
-Measures :class:`gprl.fitness.ModelReturn` on a population of 1000 policies, 1000 start
+Measures :class:`gprl.search.fitness.ModelReturn` on a population of 1000 policies, 1000 start
 states drawn from the batch data ("data" protocol: about 84 % have already failed and are
 absorbed at once) and T = 100 steps in a trained CPB ``MLPWorldModel``, with a breakdown into
 cache keys, compilation, interpreter, world model and bookkeeping. For comparison it times
@@ -39,10 +39,10 @@ import numpy as np
 import torch
 from deap import gp
 
-from gprl.bench_search import LQR_GAIN, balancing_population  # noqa: F401 - shared with `gprl bench`
+from gprl.cli.bench import LQR_GAIN, balancing_population  # noqa: F401 - shared with `gprl bench`
 
 from gprl.data import Transitions, collect_transitions
-from gprl.fitness import ModelReturn, start_states_from
+from gprl.search.fitness import ModelReturn, start_states_from
 from gprl.gp.individual import PolicyIndividual
 from gprl.gp.init import GrowInitializer
 from gprl.gp.primitives import Constant, default_primitive_set

@@ -16,15 +16,15 @@ _EXPORTS = {
     "MLPWorldModel": "gprl.models.mlp",
     "RecurrentWorldModel": "gprl.models.recurrent",
     "TrueDynamicsModel": "gprl.models.true_dynamics",
-    "GPRL": "gprl.algorithm",
+    "GPRL": "gprl.search.estimator",
     "ParetoFront": "gprl.gp.pareto",
     "Policy": "gprl.policy",
     "load_front": "gprl.front",
     "NotFittedError": "gprl.exceptions",
 }
 
-# Bound eagerly: the function shares its name with its module, gprl/evaluate.py.
-from gprl.evaluate import evaluate  # noqa: E402
+# Bound eagerly: evaluate is the one function most users call first.
+from gprl.evaluation import evaluate  # noqa: E402
 
 __all__ = [*_EXPORTS, "evaluate", "__version__"]
 

@@ -8,7 +8,7 @@ import re
 import pytest
 
 import gprl
-from gprl.algorithm import GPRL, operator_counts
+from gprl.search.estimator import GPRL, operator_counts
 from gprl.exceptions import NotFittedError
 from gprl.models.true_dynamics import TrueDynamicsModel
 

@@ -7,7 +7,7 @@ import json
 import pytest
 
 import gprl
-from gprl.cli import main
+from gprl.cli.main import main
 
 
 def test_collect_writes_a_loadable_file_and_reports_it(tmp_path, capsys):
@@ -78,7 +78,7 @@ def test_a_run_killed_mid_search_resumes_to_the_uninterrupted_front(tmp_path):
     import time
 
     options = ["--population-size", "16", "--n-generations", "8", "--n-start-states", "20", "--no-progress"]
-    command = [sys.executable, "-m", "gprl.cli", "run", "mountain-car", *options]
+    command = [sys.executable, "-m", "gprl.cli.main", "run", "mountain-car", *options]
     environment = {**os.environ, "OMP_NUM_THREADS": "1"}
     subprocess.run([*command, "--out", str(tmp_path / "whole")], check=True, env=environment, capture_output=True)
 

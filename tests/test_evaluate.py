@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import gprl
-from gprl.ib_starts import industrial_benchmark_starts, rollout_industrial_benchmark
+from gprl.envs.ib_starts import industrial_benchmark_starts, rollout_industrial_benchmark
 from gprl.policy import Policy
 
 

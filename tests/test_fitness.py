@@ -11,8 +11,8 @@ from deap import gp
 
 from gprl.envs.cart_pole import CartPolePhysics
 from gprl.envs.mountain_car import MountainCarPhysics
-from gprl.fitness import INVALID_FITNESS, ModelReturn, start_states_from
-from gprl.fitness_cache import FitnessCache
+from gprl.search.fitness import INVALID_FITNESS, ModelReturn, start_states_from
+from gprl.search.cache import FitnessCache
 from gprl.gp.primitives import Constant, default_primitive_set
 from gprl.models.base import StepResult
 

@@ -12,7 +12,7 @@ from deap import gp
 from gprl.gp.init import GrowInitializer
 from gprl.gp.primitives import Constant, Primitive, default_primitive_set
 from gprl.gp.simplify import evaluate_tree_numpy
-from gprl.population import compile_population
+from gprl.search.interpreter import compile_population
 
 VARIABLES = ("theta", "theta_dot", "rho", "rho_dot")
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from gprl.bench import model_step_rows_per_second
+from gprl.cli.model_bench import model_step_rows_per_second
 from gprl.data import collect_transitions
 from gprl.envs import make_physics
 from gprl.exceptions import NotFittedError

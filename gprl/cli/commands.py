@@ -1,4 +1,4 @@
-"""Handlers behind the ``gprl`` sub-commands (argument parsing lives in :mod:`gprl.cli`)."""
+"""Handlers behind the ``gprl`` sub-commands (argument parsing lives in :mod:`gprl.cli.main`)."""
 
 from __future__ import annotations
 
@@ -40,7 +40,7 @@ def collect(arguments: argparse.Namespace) -> int:
 def fit(arguments: argparse.Namespace) -> int:
     """``gprl fit DATA``: train a world model, save it and print its generalisation errors."""
     from gprl.models import make
-    from gprl.reports import model_report
+    from gprl.cli.reports import model_report
 
     data = gprl.Transitions.load(arguments.data)
     name = arguments.world_model or ("recurrent" if data.history else "mlp")
@@ -60,7 +60,7 @@ def fit(arguments: argparse.Namespace) -> int:
 
 def run(arguments: argparse.Namespace) -> int:
     """``gprl run BENCHMARK``: the whole pipeline into a run directory."""
-    from gprl.pipeline import RunConfig, run_pipeline
+    from gprl.cli.run import RunConfig, run_pipeline
 
     config = RunConfig.for_benchmark(resolve_benchmark(arguments.benchmark), scale=arguments.scale, seed=arguments.seed)
     overrides = {
@@ -105,7 +105,7 @@ def evaluate(arguments: argparse.Namespace) -> int:
 
 def bench(arguments: argparse.Namespace) -> int:
     """``gprl bench``: JSON lines with generation time, model throughput and cache hit rate."""
-    from gprl.bench_search import run_benchmarks
+    from gprl.cli.bench import run_benchmarks
 
     for record in run_benchmarks(quick=arguments.quick, n_generations=arguments.generations, seed=arguments.seed):
         print(json.dumps(record), flush=True)

@@ -24,14 +24,14 @@ import pandas as pd
 
 from gprl import plugins
 from gprl.atomic import write_json_atomically
-from gprl.checkpoint import (
+from gprl.search.checkpoint import (
     CHECKPOINT_FORMAT,
     generator_state,
     read_checkpoint,
     restore_generator,
 )
 from gprl.exceptions import NotFittedError
-from gprl.fitness import ModelReturn, start_states_from
+from gprl.search.fitness import ModelReturn, start_states_from
 from gprl.gp.complexity import ComplexityWeights, TreeLimits, individual_complexity
 from gprl.gp.individual import PolicyIndividual, fitness_value, tree_from_prefix_string
 from gprl.gp.init import GrowInitializer
@@ -46,7 +46,7 @@ from gprl.gp.pareto import ParetoHallOfFame
 from gprl.gp.primitives import PolicyPrimitiveSet, default_primitive_set
 from gprl.gp.simplify import AutoCancellation, simplified_key
 from gprl.search_result import SearchResult, build_front
-from gprl.variables import policy_inputs, policy_variables
+from gprl.search.inputs import policy_inputs, policy_variables
 
 logger = logging.getLogger(__name__)
 

@@ -42,7 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    from gprl import commands as handlers  # local: keeps `gprl --help` fast
+    from gprl.cli import commands as handlers  # local: keeps `gprl --help` fast
 
     collect = commands.add_parser("collect", help="generate batch transition data for a benchmark")
     collect.add_argument("benchmark", help="mountain-car, cart-pole, industrial-benchmark or a gymnasium id")

@@ -28,7 +28,7 @@ import numpy as np
 import torch
 from deap import gp
 
-from gprl.bench import bench_model_step, matmul_gflops, model_step_rows_per_second
+from gprl.cli.model_bench import bench_model_step, matmul_gflops, model_step_rows_per_second
 from gprl.data import collect_transitions
 
 logger = logging.getLogger(__name__)
@@ -114,7 +114,7 @@ def compare_kernel_backends(model: Any, n_rows: int, *, rounds: int = 3, repeats
 
 
 def _time_generations(model: Any, data: Any, sizes: dict[str, int], n_generations: int, seed: int) -> tuple[dict, Any]:
-    from gprl.algorithm import GPRL
+    from gprl.search.estimator import GPRL
 
     search = GPRL(
         population_size=sizes["population_size"],
@@ -160,7 +160,7 @@ def balancing_population(primitive_set: Any, size: int, rng: np.random.Generator
 
 def _time_balancing(model: Any, search: Any, sizes: dict[str, int], seed: int) -> dict[str, Any]:
     """Fitness seconds for a whole population of balancing policies, and the naive approach on it."""
-    from gprl.fitness import ModelReturn
+    from gprl.search.fitness import ModelReturn
 
     result = search.result_
     population = balancing_population(result.primitive_set, sizes["population_size"], np.random.default_rng(seed))

@@ -131,7 +131,7 @@ def _evaluate_industrial_benchmark(
     horizon: int | None,
     env_kwargs: dict[str, Any],
 ) -> list[tuple[float, float]]:
-    from gprl.ib_starts import industrial_benchmark_starts, rollout_industrial_benchmark
+    from gprl.envs.ib_starts import industrial_benchmark_starts, rollout_industrial_benchmark
 
     history = max(int(getattr(entry.policy, "history", 0) or 0) for entry in entries) or 30
     setpoints = env_kwargs.get("setpoints")

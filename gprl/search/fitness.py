@@ -6,7 +6,7 @@ the same start states, so fitnesses are comparable within and across generations
 
 Speed comes from batching everything: all individuals times all start states advance in
 one world-model call per time step, and all trees are interpreted together by
-:mod:`gprl.population`. Rollouts that reach an absorbing state stop costing work: their
+:mod:`gprl.search.interpreter`. Rollouts that reach an absorbing state stop costing work: their
 state is frozen, so the reward they just received repeats for the rest of the horizon and
 is added in one go (``compact=True``). A fitness cache keyed by the simplified expression
 skips individuals seen before.
@@ -28,8 +28,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from gprl.fitness_cache import FitnessCache
-from gprl.population import CompiledPopulation, PrimitiveSetLike, compile_population
+from gprl.search.cache import FitnessCache
+from gprl.search.interpreter import CompiledPopulation, PrimitiveSetLike, compile_population
 
 logger = logging.getLogger(__name__)
 

@@ -26,10 +26,10 @@ from typing import Any
 
 import pandas as pd
 
-from gprl.algorithm import GPRL
+from gprl.search.estimator import GPRL
 from gprl.atomic import write_json_atomically
 from gprl.data import Transitions, collect_transitions
-from gprl.evaluate import evaluate
+from gprl.evaluation import evaluate
 from gprl.models import load_model, make
 
 logger = logging.getLogger(__name__)
