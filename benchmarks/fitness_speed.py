@@ -42,10 +42,12 @@ from deap import gp
 from gprl.cli.bench import LQR_GAIN, balancing_population  # noqa: F401 - shared with `gprl bench`
 
 from gprl.data import Transitions, collect_transitions
-from gprl.search.fitness import ModelReturn, start_states_from
+from gprl.data.start_states import sample_start_states
+from gprl.search.fitness import ModelReturn
 from gprl.gp.individual import PolicyIndividual
 from gprl.gp.init import GrowInitializer
-from gprl.gp.primitives import Constant, default_primitive_set
+from gprl.gp.primitive import Constant
+from gprl.gp.primitive_set import default_primitive_set
 from gprl.models.mlp import MLPWorldModel
 
 logger = logging.getLogger("fitness_speed")
@@ -207,8 +209,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
     rng = np.random.default_rng(config.seed)
     model, data = world_model(config)
     primitive_set = default_primitive_set(model.state_names)
-    starts = start_states_from("data" if config.protocol == "data" else "initial", transitions=data,
-                               physics=getattr(model, "physics_", None), n=config.n_start_states, rng=rng)
+    starts = sample_start_states("data" if config.protocol == "data" else "initial", transitions=data,
+                                 physics=getattr(model, "physics_", None), n=config.n_start_states, rng=rng)
     environment = {
         "benchmark": "fitness_speed",
         "torch": torch.__version__,

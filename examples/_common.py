@@ -37,6 +37,7 @@ import pandas as pd
 
 import gprl
 from gprl.atomic import write_atomically, write_json_atomically
+from gprl.settings import ExperimentSettings, experiment_settings
 
 logger = logging.getLogger(__name__)
 
@@ -86,18 +87,18 @@ class FrontsConfig:
     eval_seed_offset: int = 1_000_003
 
 
-# Tiny sizes for CI: every step runs, nothing is meaningful. A few seconds on a laptop.
-# An example adds a horizon that suits its benchmark.
-QUICK_SIZES: Mapping[str, Any] = types.MappingProxyType({
-    "n_transitions": 1000,
-    "hidden_sizes": (8,),
-    "max_epochs": 10,
-    "population_size": 20,
-    "n_generations": 2,
-    "n_start_states": 30,
-    "seeds": (0,),
-    "n_eval_start_states": 30,
-})
+def quick_sizes(env_id: str) -> dict[str, Any]:
+    """The ``--quick`` values: the benchmark's "smoke" row of :mod:`gprl.settings` (seconds, for CI)."""
+    smoke = experiment_settings(env_id, "smoke")
+    fields = {field.name for field in dataclasses.fields(FrontsConfig)}
+    return {name: value for name, value in smoke.to_dict().items() if name in fields} | {
+        "hidden_sizes": smoke.hidden_sizes, "seeds": (0,)}
+
+
+def paper_defaults(env_id: str) -> ExperimentSettings:
+    """The benchmark's "paper" row of :mod:`gprl.settings`: an example's defaults."""
+    return experiment_settings(env_id, "paper")
+
 
 SUMMARY_COLUMNS = (
     "complexity",
@@ -269,13 +270,7 @@ def run_fronts_seed(config: FrontsConfig, seed: int, directory: Path) -> pd.Data
         seed=seed,
         progress=show_progress(),
     ).fit(model, data)
-    search.result_.save_front(
-        directory / "front.json",
-        benchmark=config.env_id,
-        actions=model.action_names,
-        action_low=model.action_low,
-        action_high=model.action_high,
-    )
+    search.pareto_front_.save(directory / "front.json")
     write_csv(directory / "history.csv", search.history_)
 
     # 4. What the user trusts: every front entry on the real dynamics, from fresh starts.

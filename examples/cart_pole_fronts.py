@@ -9,7 +9,7 @@ every step after a failure (gamma = 0.97, T = 100), so a penalty of 27.5 is a re
 
 Start states: those numbers are only reachable from states drawn from the batch data (many
 of which have already failed), not from the benchmark's start distribution, so both the
-search and the evaluation draw start states from the data here (spec section 5); pass
+search and the evaluation draw start states from the data here (docs/benchmarks.md §5); pass
 ``--start-states initial --eval-start-states initial`` for the other reading.
 
 Run it::
@@ -31,7 +31,13 @@ from pathlib import Path
 
 import pandas as pd
 
-from _common import QUICK_SIZES, FrontsConfig, StartStates, parse_config, run_experiment
+from gprl import get_benchmark
+
+from _common import FrontsConfig, StartStates, paper_defaults, parse_config, quick_sizes, run_experiment
+
+
+# Defaults from the one settings table (gprl.settings), as `gprl run cart-pole --scale paper`.
+PAPER = paper_defaults("gprl/CartPole-v0")
 
 
 @dataclass(frozen=True)
@@ -45,15 +51,16 @@ class CartPoleFronts(FrontsConfig):
         horizon: steps per rollout, T (the paper's 100).
     """
 
-    env_id: str = "gprl/CartPole-v0"
-    population_size: int = 1000
-    n_generations: int = 1000
-    start_states: StartStates = "data"
-    horizon: int = 100
+    env_id: str = PAPER.benchmark
+    population_size: int = PAPER.population_size
+    n_generations: int = PAPER.n_generations
+    n_start_states: int = PAPER.n_start_states
+    start_states: StartStates = PAPER.start_states
+    horizon: int = get_benchmark(PAPER.benchmark).checked_horizon(PAPER.horizon)
     eval_start_states: StartStates = "data"
 
 
-QUICK = {**QUICK_SIZES, "horizon": 30}
+QUICK = quick_sizes("gprl/CartPole-v0")
 
 
 def main(argv: Sequence[str] | None = None) -> pd.DataFrame:

@@ -26,7 +26,13 @@ from pathlib import Path
 
 import pandas as pd
 
-from _common import QUICK_SIZES, FrontsConfig, StartStates, parse_config, run_experiment
+from gprl import get_benchmark
+
+from _common import FrontsConfig, StartStates, paper_defaults, parse_config, quick_sizes, run_experiment
+
+
+# Defaults from the one settings table (gprl.settings), as `gprl run mountain-car --scale paper`.
+PAPER = paper_defaults("gprl/MountainCar-v0")
 
 
 @dataclass(frozen=True)
@@ -40,15 +46,16 @@ class MountainCarFronts(FrontsConfig):
         horizon: steps per rollout, T (the paper's 200).
     """
 
-    env_id: str = "gprl/MountainCar-v0"
-    population_size: int = 100
-    n_generations: int = 200  # the paper gives no count for MC; `gprl run --scale paper` uses 200
-    start_states: StartStates = "initial"
-    horizon: int = 200
+    env_id: str = PAPER.benchmark
+    population_size: int = PAPER.population_size
+    n_generations: int = PAPER.n_generations
+    n_start_states: int = PAPER.n_start_states
+    start_states: StartStates = PAPER.start_states
+    horizon: int = get_benchmark(PAPER.benchmark).checked_horizon(PAPER.horizon)
     eval_start_states: StartStates = "initial"
 
 
-QUICK = {**QUICK_SIZES, "horizon": 50}
+QUICK = quick_sizes("gprl/MountainCar-v0")
 
 
 def main(argv: Sequence[str] | None = None) -> pd.DataFrame:

@@ -9,7 +9,8 @@ from typing import Any
 
 __version__ = "0.1.0"
 
-# Lazy re-exports keep `import gprl` (and `gprl --help`) fast: torch, sympy and DEAP load on use.
+# Lazy re-exports keep `import gprl` (and `gprl --help`) fast: torch, sympy, DEAP, pandas and
+# gymnasium load on first use of a name that needs them.
 _EXPORTS = {
     "Transitions": "gprl.data",
     "collect_transitions": "gprl.data",
@@ -17,16 +18,16 @@ _EXPORTS = {
     "RecurrentWorldModel": "gprl.models.recurrent",
     "TrueDynamicsModel": "gprl.models.true_dynamics",
     "GPRL": "gprl.search.estimator",
-    "ParetoFront": "gprl.gp.pareto",
+    "ParetoFront": "gprl.front",
+    "FrontEntry": "gprl.front",
     "Policy": "gprl.policy",
     "load_front": "gprl.front",
     "NotFittedError": "gprl.exceptions",
+    "evaluate": "gprl.evaluation",
+    "get_benchmark": "gprl.envs.registry",
 }
 
-# Bound eagerly: evaluate is the one function most users call first.
-from gprl.evaluation import evaluate  # noqa: E402
-
-__all__ = [*_EXPORTS, "evaluate", "__version__"]
+__all__ = [*_EXPORTS, "__version__"]
 
 
 def __getattr__(name: str) -> Any:

@@ -19,12 +19,15 @@ def write_atomically(path: str | os.PathLike[str], write: Callable[[str], object
     """Call ``write(temporary_path)``, then replace ``path`` by that file; returns ``path``.
 
     On any error (or interrupt) the temporary file is removed and ``path`` is untouched.
+    The file gets the permissions of any other new file (``0o666`` less the umask), not the
+    private ``0o600`` of a temporary file.
     """
     path = Path(path)
     descriptor, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(descriptor)
     try:
         write(temporary)
+        os.chmod(temporary, 0o666 & ~_umask())
         with open(temporary, "rb+") as written:
             os.fsync(written.fileno())
         os.replace(temporary, path)
@@ -32,6 +35,12 @@ def write_atomically(path: str | os.PathLike[str], write: Callable[[str], object
         Path(temporary).unlink(missing_ok=True)
         raise
     return path
+
+
+def _umask() -> int:
+    mask = os.umask(0)  # reading the umask means setting it; put it straight back
+    os.umask(mask)
+    return mask
 
 
 def write_text_atomically(path: str | os.PathLike[str], text: str) -> Path:

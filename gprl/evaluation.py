@@ -1,9 +1,15 @@
-"""Run policies on the real dynamics and report their returns as a tidy DataFrame.
+"""Run policies on the real task and report their returns as a tidy DataFrame.
 
-Model returns are what the search optimises; these real-dynamics returns are what a user
-trusts. Mountain car and cart-pole are evaluated in one vectorised rollout per policy on
-the benchmark's physics; the Industrial Benchmark is rolled out on the official package
-from full Markov states branched off a data-generation run (spec §5).
+Model returns are what the search optimises; these real returns are what a user trusts.
+How a benchmark is rolled out follows its registry entry (:mod:`gprl.envs.registry`):
+
+* ``kind="physics"`` (mountain car, cart-pole): one vectorised rollout per policy on the
+  benchmark's pure physics, from the start distribution or from data states;
+* ``kind="industrial"``: the official package, from full Markov states branched
+  off a data-generation run (docs/benchmarks.md §5);
+* ``kind="gymnasium"`` (any other env): the env itself, one episode per start, reset with
+  seeds drawn from ``seed`` (its own start distribution; "data" starts are not possible
+  because a gymnasium env cannot be put into a given state).
 """
 
 from __future__ import annotations
@@ -16,26 +22,22 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from gprl.envs import make_physics, resolve_benchmark
-from gprl.envs.physics import Physics
+from gprl.data.start_states import START_STATE_PROTOCOLS, sample_start_states
+from gprl.envs.registry import Benchmark, get_benchmark
 
 logger = logging.getLogger(__name__)
 
-INDUSTRIAL_BENCHMARK = "gprl/IndustrialBenchmark-v0"
-# What reaching an absorbing state means per benchmark: a success (goal) or a failure.
-ABSORBING_IS_SUCCESS = {"gprl/MountainCar-v0": True, "gprl/CartPole-v0": False}
-
 
 @dataclass(frozen=True)
-class _Entry:
+class _Scored:
     complexity: float
     model_return: float
     policy: Any
 
 
 def evaluate(
-    front: Iterable[Any],
-    env: str,
+    front: Any,
+    env: str | Benchmark,
     *,
     n_start_states: int = 1000,
     start_states: str = "initial",
@@ -44,57 +46,85 @@ def evaluate(
     horizon: int | None = None,
     gamma: float | None = None,
     env_kwargs: dict[str, Any] | None = None,
+    progress: bool = False,
 ) -> pd.DataFrame:
-    """Score every policy of ``front`` on the real dynamics of ``env``.
+    """Score every policy of ``front`` (or a single ``Policy``) on the real task ``env``.
 
     Args:
-        front: a ``ParetoFront``, a loaded ``front.json`` or any iterable of objects with
-            ``policy`` and ``complexity`` (and optionally ``model_return``/``fitness``).
-        start_states: ``"initial"`` (the benchmark's start distribution) or ``"data"``
-            (states drawn uniformly from ``transitions``).
+        front: a :class:`~gprl.front.ParetoFront` (from a search or ``gprl.load_front``) or
+            one :class:`~gprl.policy.Policy`.
+        env: a benchmark name (``"cart-pole"``, ``"gprl/CartPole-v0"``), any registered
+            gymnasium id, or a registry entry.
+        start_states: ``"initial"`` (the task's start distribution) or ``"data"`` (states
+            drawn from ``transitions``).
         seed: seeds the start states; use a different one than the search did.
+        horizon, gamma: override the benchmark's T and γ (needed for gymnasium envs whose
+            spec has no horizon and whose discount gprl cannot know).
+        env_kwargs: constructor arguments of the physics or env (default: the data's).
+        progress: show a progress bar over the entries.
 
     Returns:
-        One row per entry: complexity, model_return, real_return, success_rate (MC: share of
-        starts that reach the goal; CPB: share that never fail; IB: NaN), expression. The
-        Industrial Benchmark's returns are mean rewards per step, as the paper reports them.
+        One row per entry: complexity, model_return, real_return, success_rate (the share of
+        starts that reach the goal for MC, that never fail for CPB; NaN where the task has
+        no absorbing states), expression. Returns of ``per_step`` benchmarks (the IB) are
+        mean rewards per step, as the paper reports them.
     """
-    entries = [_as_entry(item) for item in front]
-    if not entries:
-        raise ValueError("the front has no entries to evaluate.")
-    if n_start_states < 1:
-        raise ValueError(f"n_start_states must be positive, got {n_start_states}.")
-    if start_states not in ("initial", "data"):
+    entries = _entries(front)
+    if isinstance(n_start_states, bool) or not isinstance(n_start_states, int) or n_start_states < 1:
+        raise ValueError(f"n_start_states must be a positive int, got {n_start_states!r}.")
+    if start_states not in START_STATE_PROTOCOLS:
         raise ValueError(f"start_states must be 'initial' or 'data', got {start_states!r}.")
     if start_states == "data" and transitions is None:
         raise ValueError("start_states='data' needs the transitions to draw from; pass transitions=...")
-    benchmark = resolve_benchmark(env)
+    benchmark = get_benchmark(env)
     rng = np.random.default_rng(seed)
-    if benchmark == INDUSTRIAL_BENCHMARK:
-        scores = _evaluate_industrial_benchmark(entries, n_start_states, rng, horizon, env_kwargs or {})
-    else:
-        kwargs = dict(env_kwargs if env_kwargs is not None else (getattr(transitions, "env_kwargs", None) or {}))
-        physics = make_physics(benchmark, **kwargs)
-        starts = _start_states(physics, start_states, transitions, n_start_states, rng)
-        scores = [
-            _rollout_physics(physics, entry.policy, starts, horizon or physics.horizon, gamma or physics.gamma)
-            for entry in entries
-        ]
-        success = ABSORBING_IS_SUCCESS.get(benchmark, True)
-        scores = [(ret, absorbed if success else 1.0 - absorbed) for ret, absorbed in scores]
+    kwargs = dict(env_kwargs if env_kwargs is not None else (getattr(transitions, "env_kwargs", None) or {}))
+    scores = _score(benchmark, entries, start_states, transitions, n_start_states, rng, horizon, gamma, kwargs, progress)
     return pd.DataFrame(
         {
             "complexity": [entry.complexity for entry in entries],
             "model_return": [entry.model_return for entry in entries],
             "real_return": [score[0] for score in scores],
             "success_rate": [score[1] for score in scores],
-            "expression": [_expression_text(entry.policy) for entry in entries],
+            "expression": [str(entry.policy) for entry in entries],
         }
     )
 
 
+def _score(
+    benchmark: Benchmark,
+    entries: Sequence[_Scored],
+    protocol: str,
+    transitions: Any,
+    n: int,
+    rng: np.random.Generator,
+    horizon: int | None,
+    gamma: float | None,
+    kwargs: dict[str, Any],
+    progress: bool,
+) -> list[tuple[float, float]]:
+    if benchmark.kind == "industrial":
+        return _evaluate_industrial_benchmark(entries, n, rng, horizon or benchmark.checked_horizon(), kwargs, progress)
+    if benchmark.kind == "gymnasium":
+        if protocol != "initial":
+            raise ValueError(
+                f"{benchmark.id} is stepped through gymnasium, which cannot start an episode in a "
+                "given state; evaluate it with start_states='initial' (its own reset distribution)."
+            )
+        return _evaluate_gymnasium(benchmark, entries, n, rng, benchmark.checked_horizon(horizon),
+                                   benchmark.checked_gamma(gamma), kwargs, progress)
+    physics = benchmark.make_physics(**kwargs)
+    starts = _start_states(physics, protocol, transitions, n, rng)
+    scores = []
+    for entry in _progress(entries, progress, benchmark.name):
+        returns, absorbed = rollout_returns(physics, entry.policy, starts, horizon or physics.horizon,
+                                            gamma if gamma is not None else physics.gamma)
+        scores.append((float(returns.mean()), benchmark.success_rate(float(absorbed.mean()))))
+    return scores
+
+
 def rollout_returns(
-    physics: Physics, policy: Any, starts: np.ndarray, horizon: int, gamma: float
+    physics: Any, policy: Any, starts: np.ndarray, horizon: int, gamma: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Discounted return and whether an absorbing state was reached, per start state."""
     states = np.array(starts, dtype=np.float64)
@@ -110,26 +140,58 @@ def rollout_returns(
     return returns, absorbed
 
 
-def _rollout_physics(physics: Physics, policy: Any, starts: np.ndarray, horizon: int, gamma: float) -> tuple[float, float]:
-    returns, absorbed = rollout_returns(physics, policy, starts, horizon, gamma)
-    return float(returns.mean()), float(absorbed.mean())
+def _start_states(physics: Any, protocol: str, transitions: Any | None, n: int, rng: np.random.Generator) -> np.ndarray:
+    # The search's sampler, so "data" means distinct data states here as on the model.
+    return sample_start_states(protocol, n=n, rng=rng, physics=physics, transitions=transitions, history=0)
 
 
-def _start_states(
-    physics: Physics, protocol: str, transitions: Any | None, n: int, rng: np.random.Generator
-) -> np.ndarray:
-    if protocol == "initial":
-        return physics.sample_initial(rng, n)
-    rows = rng.integers(0, len(transitions), size=n)
-    return np.asarray(transitions.states[rows], dtype=np.float64)
+def _evaluate_gymnasium(
+    benchmark: Benchmark,
+    entries: Sequence[_Scored],
+    n: int,
+    rng: np.random.Generator,
+    horizon: int,
+    gamma: float,
+    kwargs: dict[str, Any],
+    progress: bool,
+) -> list[tuple[float, float]]:
+    """Episodes on the env itself; every entry sees the same reset seeds (common random numbers)."""
+    import gymnasium
+
+    seeds = rng.integers(2**31 - 1, size=n)
+    env = gymnasium.make(benchmark.id, **kwargs)
+    scores = []
+    try:
+        for entry in _progress(entries, progress, benchmark.name):
+            returns = np.empty(n)
+            for index, episode_seed in enumerate(seeds):
+                returns[index] = _episode_return(env, entry.policy, int(episode_seed), horizon, gamma)
+            scores.append((float(returns.mean()), float("nan")))
+    finally:
+        env.close()
+    return scores
+
+
+def _episode_return(env: Any, policy: Any, seed: int, horizon: int, gamma: float) -> float:
+    observation, _ = env.reset(seed=seed)
+    total, discount = 0.0, 1.0
+    for _ in range(horizon):
+        action = np.asarray(policy(np.asarray(observation, dtype=np.float64).reshape(-1)), dtype=np.float64)
+        observation, reward, terminated, truncated, _ = env.step(action.astype(env.action_space.dtype))
+        total += discount * float(reward)
+        discount *= gamma
+        if terminated or truncated:
+            break
+    return total
 
 
 def _evaluate_industrial_benchmark(
-    entries: Sequence[_Entry],
+    entries: Sequence[_Scored],
     n_start_states: int,
     rng: np.random.Generator,
-    horizon: int | None,
+    horizon: int,
     env_kwargs: dict[str, Any],
+    progress: bool,
 ) -> list[tuple[float, float]]:
     from gprl.envs.ib_starts import industrial_benchmark_starts, rollout_industrial_benchmark
 
@@ -138,23 +200,32 @@ def _evaluate_industrial_benchmark(
     options = {"setpoints": tuple(setpoints)} if setpoints else {}
     starts = industrial_benchmark_starts(n_start_states, history=history, rng=rng, **options)
     scores = []
-    for entry in entries:
-        rewards = rollout_industrial_benchmark(entry.policy, starts, horizon or 100)
+    for entry in _progress(entries, progress, "Industrial Benchmark"):
+        rewards = rollout_industrial_benchmark(entry.policy, starts, horizon)
         scores.append((float(rewards.mean()), float("nan")))
     return scores
 
 
-def _as_entry(item: Any) -> _Entry:
-    policy = getattr(item, "policy", None)
-    if policy is None or not callable(policy):
+def _entries(front: Any) -> list[_Scored]:
+    """The front's entries, or a single policy as one entry of unknown complexity."""
+    from gprl.front import ParetoFront
+    from gprl.policy import Policy
+
+    if isinstance(front, Policy):
+        return [_Scored(float("nan"), float("nan"), front)]
+    if not isinstance(front, ParetoFront):
         raise TypeError(
-            f"front entries need a callable .policy and a .complexity; got {type(item).__name__}."
+            f"evaluate() takes a ParetoFront (search.pareto_front_ or gprl.load_front(path)) or a "
+            f"Policy, got {type(front).__name__}."
         )
-    model_return = getattr(item, "model_return", None)
-    if model_return is None:
-        model_return = getattr(item, "fitness", float("nan"))
-    return _Entry(complexity=item.complexity, model_return=float(model_return), policy=policy)
+    if not len(front):
+        raise ValueError("the front has no entries to evaluate.")
+    return [_Scored(float(entry.complexity), float(entry.model_return), entry.policy) for entry in front]
 
 
-def _expression_text(policy: Any) -> str:
-    return str(policy)
+def _progress(items: Iterable[Any], enabled: bool, description: str) -> Iterable[Any]:
+    if not enabled:
+        return items
+    from tqdm.auto import tqdm
+
+    return tqdm(items, desc=f"evaluating on {description}", unit="policy", dynamic_ncols=True)

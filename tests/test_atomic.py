@@ -33,3 +33,16 @@ def test_json_is_written_into_a_new_directory_with_nan_kept(tmp_path):
     target = write_json_atomically(tmp_path / "run" / "config.json", {"value": float("nan"), "n": 3})
     loaded = json.loads(target.read_text())
     assert loaded["n"] == 3 and loaded["value"] != loaded["value"]
+
+
+def test_atomic_files_get_the_permissions_of_any_other_new_file(tmp_path):
+    import os
+
+    previous = os.umask(0o022)
+    try:
+        target = write_text_atomically(tmp_path / "front.json", "{}")
+        plain = tmp_path / "plain.txt"
+        plain.write_text("x")
+    finally:
+        os.umask(previous)
+    assert target.stat().st_mode & 0o777 == plain.stat().st_mode & 0o777 == 0o644

@@ -1,4 +1,4 @@
-"""Tests for gprl.front: writing and validating front.json."""
+"""Tests for gprl.front and gprl.front_format: the one front type and its front.json codec."""
 
 from __future__ import annotations
 
@@ -9,17 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gprl.front import (
-    FORMAT,
-    FrontEntry,
-    LoadedFront,
-    front_to_frame,
-    front_to_latex,
-    front_to_text,
-    load_front,
-    save_front,
-)
-from gprl.gp.pareto import Candidate
+from gprl.front import FrontEntry, ParetoFront, load_front
+from gprl.front_format import FORMAT
 from gprl.policy import Policy
 
 VARIABLES = ["theta", "theta_dot", "rho", "rho_dot"]
@@ -63,11 +54,21 @@ def policy(text: str) -> Policy:
                                action_names=("force",))
 
 
-def save(path: Path, entries, **overrides) -> Path:
+DEFAULT_WEIGHTS = json.loads(SPEC_EXAMPLE)["complexity_weights"]
+
+
+def make_front(entries, **overrides) -> ParetoFront:
+    """A front of (complexity, model_return, policy or expression text) triples."""
     metadata = dict(benchmark="gprl/CartPole-v0", variables=VARIABLES, actions=["force"],
-                    action_low=[-1.0], action_high=[1.0], fitness_info=FITNESS_INFO)
+                    action_low=[-1.0], action_high=[1.0], fitness_info=FITNESS_INFO,
+                    complexity_weights=DEFAULT_WEIGHTS)
     metadata.update(overrides)
-    return save_front(path, entries, **metadata)
+    rows = [FrontEntry(c, r, policy(p) if isinstance(p, str) else p) for c, r, p in entries]
+    return ParetoFront(tuple(rows), **metadata)
+
+
+def save(path: Path, entries, **overrides) -> Path:
+    return make_front(entries, **overrides).save(path)
 
 
 # ---------------------------------------------------------------- reading
@@ -75,13 +76,13 @@ def save(path: Path, entries, **overrides) -> Path:
 
 def test_load_front_reads_the_spec_example(tmp_path):
     front = load_front(write(tmp_path / "front.json", SPEC_EXAMPLE))
-    assert isinstance(front, LoadedFront)
+    assert isinstance(front, ParetoFront)
     assert front.benchmark == "gprl/CartPole-v0"
     assert front.variables == tuple(VARIABLES) and front.actions == ("force",)
     assert front.division_epsilon == 1e-6 and front.history == 0
     assert front.fitness_info["horizon"] == 100
-    assert [(e.complexity, e.fitness) for e in front.entries] == [(1, -29.8), (7, -27.4)]
-    complexity, fitness, simplest = front[0]  # entries unpack as triples
+    assert [(e.complexity, e.model_return) for e in front.entries] == [(1, -29.8), (7, -27.4)]
+    simplest = front[1].policy  # indexed by complexity
     assert list(front) == list(front.entries) and len(front) == 2
     observations = np.array([[0.5, 2.0, 0.0, 0.0], [-3.0, 0.0, 0.0, 0.0]])
     np.testing.assert_allclose(simplest(observations), [[0.5], [-1.0]])
@@ -183,7 +184,7 @@ def test_save_then_load_gives_the_same_policies(tmp_path):
 
 
 def test_saved_file_has_the_spec_layout(tmp_path):
-    path = save(tmp_path / "front.json", [(1, -29.8, ["theta"])],
+    path = save(tmp_path / "front.json", [(1, -29.8, "theta")],
                 complexity_weights={"variable": 1, "+": 1})
     document = json.loads(path.read_text())
     assert list(document) == ["format", "benchmark", "variables", "actions", "action_low",
@@ -201,41 +202,33 @@ def test_save_front_with_history_and_normalization_round_trips(tmp_path):
     lagged = Policy.from_strings(["h_0 - 0.5*h_1", "p_1 / h_0"], ("p", "h"), history=2,
                                  action_low=[-1, -1], action_high=[1, 1],
                                  normalization=normalization, action_names=("dv", "dg"))
-    path = save_front(tmp_path / "ib.json", [(5, -200.0, lagged)],
-                      benchmark="gprl/IndustrialBenchmark-v0", variables=["p", "h"],
-                      actions=["dv", "dg"], action_low=[-1, -1], action_high=[1, 1],
-                      history=2, normalization=normalization, fitness_info={"per_step": True})
+    path = save(tmp_path / "ib.json", [(5, -200.0, lagged)],
+                benchmark="gprl/IndustrialBenchmark-v0", variables=["p", "h"],
+                actions=["dv", "dg"], action_low=[-1, -1], action_high=[1, 1], history=2,
+                normalization=lagged.normalization, fitness_info={"per_step": True})
     front = load_front(path)
     assert front.history == 2 and front.variables == ("p", "h")
     assert front.entries[0].policy == lagged
     assert front.normalization.to_dict() == normalization
 
 
-def test_save_front_accepts_pareto_front_candidates(tmp_path):
-    candidates = [Candidate(expressions=("theta",), complexity=1, model_return=-29.8),
-                  Candidate(expressions=("theta + rho",), complexity=3.0, model_return=-25.0)]
-    front = load_front(save(tmp_path / "front.json", candidates))
-    assert [(e.complexity, e.fitness, str(e.policy)) for e in front.entries] == \
-        [(1, -29.8, "theta"), (3, -25.0, "rho + theta")]
-
-
 @pytest.mark.parametrize(
     ("entries", "overrides", "error", "message"),
     [
-        ([(1, float("-inf"), ["theta"])], {}, ValueError, "entries[0]: fitness is -inf"),
-        ([(1, -1.0, ["theta + omega"])], {}, ValueError,
-         "entries[0].expressions[0]: invalid expression 'theta + omega'"),
-        ([(1, -1.0, ["theta", "rho"])], {}, ValueError, "2 expressions for 1 actions"),
+        ([(1, float("-inf"), "theta")], {}, ValueError, "entries[0]: model_return is -inf"),
+        ([(1, -1.0, Policy.from_strings(["theta", "rho"], VARIABLES, action_low=-1, action_high=1))],
+         {}, ValueError, "2 expressions for 1 actions"),
         ([(1, -1.0, Policy.from_strings("theta", VARIABLES, action_low=-2, action_high=2))], {},
          ValueError, "the policy does not match the front's metadata: bounds"),
-        ([(1, -1.0, ["theta"])], {"action_low": [2.0]}, ValueError,
+        ([(1, -1.0, "theta")], {"action_low": [2.0], "action_high": [3.0]}, ValueError,
+         "the policy does not match the front's metadata: bounds"),
+        ([(1, -1.0, "theta")], {"action_low": [2.0]}, ValueError,
          "action_low must be <= action_high"),
-        ([(1, -1.0, ["theta"])], {"fitness_info": {"when": object()}}, ValueError,
+        ([(1, -1.0, "theta")], {"fitness_info": {"when": object()}}, ValueError,
          "fitness must be JSON-serialisable"),
-        (["theta"], {}, TypeError, "expected (complexity, fitness, policy)"),
     ],
-    ids=["infinite-fitness", "bad-expression", "expression-count", "policy-mismatch",
-         "bounds", "fitness-info", "entry-shape"],
+    ids=["infinite-return", "expression-count", "policy-mismatch", "front-bounds", "bounds",
+         "fitness-info"],
 )
 def test_save_front_refuses_bad_entries_and_writes_nothing(tmp_path, entries, overrides, error,
                                                            message):
@@ -245,8 +238,8 @@ def test_save_front_refuses_bad_entries_and_writes_nothing(tmp_path, entries, ov
 
 
 def test_save_front_replaces_an_existing_file(tmp_path):
-    path = save(tmp_path / "front.json", [(1, -29.8, ["theta"])])
-    save(path, [(3, -5.0, ["rho"])])
+    path = save(tmp_path / "front.json", [(1, -29.8, "theta")])
+    save(path, [(3, -5.0, "rho")])
     assert [str(e.policy) for e in load_front(path).entries] == ["rho"]
 
 
@@ -255,15 +248,67 @@ def test_save_front_replaces_an_existing_file(tmp_path):
 
 def test_tables_show_every_entry(tmp_path):
     front = load_front(write(tmp_path / "front.json", SPEC_EXAMPLE))
-    frame = front_to_frame(front)
-    assert list(frame.columns) == ["complexity", "fitness", "expression"]
+    frame = front.to_frame()
+    assert list(frame.columns) == ["complexity", "model_return", "expression"]
     assert frame["expression"].tolist() == ["theta", "3.1*theta + 0.4*theta_dot"]
-    text = front_to_text(front)
-    assert text.splitlines()[0].split() == ["complexity", "fitness", "expression"]
-    assert "3.1*theta + 0.4*theta_dot" in text
-    latex = front_to_latex(front)
-    assert latex.startswith(r"\begin{tabular}{rrl}") and r"$3.1 \theta + 0.4 \theta_{dot}$" \
-        in latex
-    assert front.to_frame().equals(frame) and front.table() == text
-    entries = [FrontEntry(1, -2.0, policy("theta"))]
-    assert front_to_text(entries).splitlines()[1].split() == ["1", "-2", "theta"]
+    text = front.table()
+    assert text.splitlines()[0].split() == ["complexity", "model_return", "expression"]
+    assert "3.1*theta + 0.4*theta_dot" in text and str(front) == text
+    latex = front.to_latex()
+    assert latex.startswith(r"\begin{tabular}{rrl}") and r"$3.1 \theta + 0.4 \theta_{dot}$" in latex
+    assert "<table>" in front._repr_html_() and "gprl/CartPole-v0" in front._repr_html_()
+
+
+# ---------------------------------------------------------------- the value type
+
+
+def test_a_saved_front_loads_back_equal_with_the_same_frame(tmp_path):
+    front = make_front([(7, -27.4, "3.123456789*theta + 0.4*theta_dot"), (1, -29.8, "theta")])
+    loaded = load_front(front.save(tmp_path / "front.json"))
+    assert loaded == front
+    assert loaded.to_frame().equals(front.to_frame())
+    assert loaded.table() == front.table() and loaded.to_latex() == front.to_latex()
+
+
+def test_fronts_with_other_metadata_are_not_equal():
+    entries = [(1, -29.8, "theta")]
+    assert make_front(entries) != make_front(entries, benchmark=None)
+    assert make_front(entries) != make_front([(1, -29.0, "theta")])
+
+
+def test_tables_round_constants_to_four_digits_and_the_file_keeps_them_exact(tmp_path):
+    front = make_front([(3, -27.4, "3.123456789*theta")])
+    assert "3.123*theta" in front.table() and "3.123456789" not in front.table()
+    assert "3.123" in front.to_latex() and "3.1234" not in front.to_latex()
+    assert front.to_frame()["expression"][0] == "3.123456789*theta"
+    assert "3.123456789*theta" in front.save(tmp_path / "front.json").read_text()
+
+
+def test_front_is_indexed_by_complexity_and_select_picks_as_an_expert_would():
+    front = make_front([(1, -29.8, "theta"), (5, -27.0, "2*theta + rho"), (9, -26.9, "2*theta + rho - rho_dot")])
+    assert front[5].expression == "rho + 2*theta" and 5 in front and 4 not in front
+    with pytest.raises(KeyError, match=re.escape("no entry of complexity 4; the front has complexities (1, 5, 9)")):
+        front[4]
+    assert front.select().complexity == 9
+    assert front.select(max_complexity=6).complexity == 5
+    assert front.select(min_return=-27.5).complexity == 5  # the simplest good enough
+    with pytest.raises(ValueError, match="best return of -26.9"):
+        front.select(min_return=0.0)
+
+
+def test_a_front_refuses_two_entries_of_one_complexity():
+    with pytest.raises(ValueError, match="one entry per complexity"):
+        make_front([(1, -29.8, "theta"), (1, -29.0, "rho")])
+
+
+def test_front_plot_draws_model_and_real_returns():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import pandas as pd
+
+    front = make_front([(1, -29.8, "theta"), (5, -27.0, "2*theta + rho")])
+    real = pd.DataFrame({"complexity": [1, 5], "real_return": [-30.0, -28.0]})
+    ax = front.plot(real=real)
+    assert [line.get_label() for line in ax.get_lines()] == ["model return", "real return"]
+    assert ax.get_xlabel() == "complexity"

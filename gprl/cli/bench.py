@@ -83,12 +83,22 @@ def run_benchmarks(*, quick: bool = False, n_generations: int = 3, seed: int = 0
     }
 
 
-def _sizes(quick: bool) -> dict[str, int]:
-    if quick:
-        return {"population_size": 100, "n_start_states": 100, "horizon": 100, "model_rows": 100_000,
-                "naive_individuals": 2, "naive_start_states": 2}
-    return {"population_size": 1000, "n_start_states": 1000, "horizon": 100, "model_rows": 1_000_000,
-            "naive_individuals": 10, "naive_start_states": 30}
+def _sizes(quick: bool) -> dict[str, Any]:
+    """The search sizes of the CPB experiment at the paper's scale (smoke with ``quick``), plus
+    the benchmark's own sample sizes."""
+    from gprl.envs.registry import get_benchmark
+    from gprl.settings import experiment_settings
+
+    settings = experiment_settings(CART_POLE, "smoke" if quick else "paper")
+    return {
+        "population_size": settings.population_size,
+        "n_start_states": settings.n_start_states,
+        "start_states": settings.start_states,
+        "horizon": get_benchmark(CART_POLE).checked_horizon(settings.horizon),
+        "model_rows": 100_000 if quick else 1_000_000,
+        "naive_individuals": 2 if quick else 10,
+        "naive_start_states": 2 if quick else 30,
+    }
 
 
 def compare_kernel_backends(model: Any, n_rows: int, *, rounds: int = 3, repeats: int = 5) -> dict[str, Any]:
@@ -120,7 +130,7 @@ def _time_generations(model: Any, data: Any, sizes: dict[str, int], n_generation
         population_size=sizes["population_size"],
         n_start_states=sizes["n_start_states"],
         horizon=sizes["horizon"],
-        start_states="data",
+        start_states=sizes["start_states"],
         n_generations=n_generations,
         seed=seed,
     ).fit(model, data)
@@ -130,7 +140,7 @@ def _time_generations(model: Any, data: Any, sizes: dict[str, int], n_generation
         "population_size": sizes["population_size"],
         "n_start_states": sizes["n_start_states"],
         "horizon": sizes["horizon"],
-        "start_states": "data",
+        "start_states": sizes["start_states"],
         "n_generations_timed": len(seconds),
         "seconds_per_generation": statistics.median(seconds),
         "seconds_per_generation_all": seconds,
@@ -146,7 +156,7 @@ def balancing_population(primitive_set: Any, size: int, rng: np.random.Generator
     balancing policies), unlike the random early generations that fail at once.
     """
     from gprl.gp.individual import PolicyIndividual
-    from gprl.gp.primitives import Constant
+    from gprl.gp.primitive import Constant
 
     mapping = primitive_set.pset.mapping
     population = []
@@ -162,11 +172,11 @@ def _time_balancing(model: Any, search: Any, sizes: dict[str, int], seed: int) -
     """Fitness seconds for a whole population of balancing policies, and the naive approach on it."""
     from gprl.search.fitness import ModelReturn
 
-    result = search.result_
-    population = balancing_population(result.primitive_set, sizes["population_size"], np.random.default_rng(seed))
+    scoring = search.pareto_front_.fitness_info
+    population = balancing_population(search.primitive_set_, sizes["population_size"], np.random.default_rng(seed))
     fitness = ModelReturn(
-        model, search.start_states_, primitive_set=result.primitive_set,
-        horizon=result.fitness_info["horizon"], gamma=result.fitness_info["gamma"], cache=False,
+        model, search.start_states_, primitive_set=search.primitive_set_,
+        horizon=scoring["horizon"], gamma=scoring["gamma"], cache=False,
     )
     fitness(population[:10])  # warm-up
     started = time.perf_counter()
@@ -186,13 +196,12 @@ def _time_balancing(model: Any, search: Any, sizes: dict[str, int], seed: int) -
 
 def _time_naive_deap(model: Any, search: Any, sizes: dict[str, int], population: list[Any] | None = None) -> dict[str, Any]:
     """Seconds per evaluated individual of a plain DEAP evaluation, from a timed sample."""
-    result = search.result_
-    primitive_set = result.primitive_set
+    primitive_set = search.primitive_set_
     sample = (population or search.population_)[: sizes["naive_individuals"]]
     rng = np.random.default_rng(0)
     starts = np.asarray(model_start_states(search, sizes["naive_start_states"], rng))
-    gamma = result.fitness_info["gamma"]
-    horizon = result.fitness_info["horizon"]
+    gamma = search.pareto_front_.fitness_info["gamma"]
+    horizon = search.pareto_front_.fitness_info["horizon"]
     discounts = gamma ** np.arange(horizon)
     low, high = float(model.action_low[0]), float(model.action_high[0])
     started = time.perf_counter()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import time
 from pathlib import Path
@@ -11,25 +12,27 @@ import numpy as np
 import pandas as pd
 
 import gprl
-from gprl.envs import resolve_benchmark
+from gprl.envs.registry import get_benchmark
 
 
 def collect(arguments: argparse.Namespace) -> int:
-    """``gprl collect BENCHMARK``: generate the paper's batch data and save it."""
-    benchmark = resolve_benchmark(arguments.benchmark)
+    """``gprl collect BENCHMARK``: generate the paper's batch data (or random-action episodes) and save it."""
+    benchmark = get_benchmark(arguments.benchmark, allow_import=True)
     started = time.perf_counter()
+    names = {key: value for key in ("state_names", "action_names") if (value := getattr(arguments, key)) is not None}
     data = gprl.collect_transitions(
-        benchmark,
+        arguments.benchmark,
         arguments.n_transitions,
         seed=arguments.seed,
         episode_length=arguments.episode_length,
-        progress=True,
+        progress=not arguments.no_progress,
+        **names,
     )
-    out = arguments.out or Path(f"{_slug(benchmark)}.parquet")
+    out = arguments.out or Path(f"{benchmark.slug}.parquet")
     path = data.save(out)
     terminal_share = float(np.mean(data.terminals))
     print(
-        f"collected {len(data):,} transitions in {data.n_episodes} episodes of {benchmark} "
+        f"collected {len(data):,} transitions in {data.n_episodes} episodes of {benchmark.id} "
         f"in {time.perf_counter() - started:.1f} s -> {path}\n"
         f"  states: {', '.join(data.state_names)}; actions: {', '.join(data.action_names)}; "
         f"share of absorbing successor states: {terminal_share:.1%}"
@@ -39,14 +42,20 @@ def collect(arguments: argparse.Namespace) -> int:
 
 def fit(arguments: argparse.Namespace) -> int:
     """``gprl fit DATA``: train a world model, save it and print its generalisation errors."""
-    from gprl.models import make
     from gprl.cli.reports import model_report
+    from gprl.models import make, model_class
 
     data = gprl.Transitions.load(arguments.data)
-    name = arguments.world_model or ("recurrent" if data.history else "mlp")
-    options: dict = {"seed": arguments.seed, "verbose": True}
-    if arguments.max_epochs is not None:
-        options["max_epochs"] = arguments.max_epochs
+    benchmark = get_benchmark(data.benchmark) if data.benchmark is not None else None
+    name = arguments.world_model or (benchmark.world_model if benchmark else "mlp")
+    reward = arguments.reward or ("known" if benchmark is not None and benchmark.reward == "known" else "learned")
+    wanted = {"seed": arguments.seed, "verbose": not arguments.no_progress, "reward": reward,
+              "max_epochs": arguments.max_epochs}
+    accepted = inspect.signature(model_class(name)).parameters
+    for flag, key in (("--reward", "reward"), ("--max-epochs", "max_epochs")):
+        if getattr(arguments, key) is not None and key not in accepted:
+            raise ValueError(f"the {name} world model has no {key} setting; drop {flag}.")
+    options = {key: value for key, value in wanted.items() if key in accepted and value is not None}
     model = make(name, **options)
     started = time.perf_counter()
     model.fit(data)
@@ -60,20 +69,24 @@ def fit(arguments: argparse.Namespace) -> int:
 
 def run(arguments: argparse.Namespace) -> int:
     """``gprl run BENCHMARK``: the whole pipeline into a run directory."""
-    from gprl.cli.run import RunConfig, run_pipeline
+    from gprl.cli.run import run_pipeline
+    from gprl.settings import experiment_settings
 
-    config = RunConfig.for_benchmark(resolve_benchmark(arguments.benchmark), scale=arguments.scale, seed=arguments.seed)
+    benchmark = get_benchmark(arguments.benchmark, allow_import=True)
+    settings = experiment_settings(benchmark, arguments.scale, seed=arguments.seed)
     overrides = {
-        "population_size": arguments.population_size,
-        "n_generations": arguments.n_generations,
-        "n_start_states": arguments.n_start_states,
-        "start_states": arguments.start_states,
-        "max_seconds": arguments.max_seconds,
+        name: getattr(arguments, name)
+        for name in ("world_model", "population_size", "n_generations", "n_start_states", "start_states",
+                     "horizon", "gamma", "n_eval_start_states", "max_seconds")
+        if getattr(arguments, name) is not None
     }
-    config = config.replace(**{key: value for key, value in overrides.items() if value is not None})
-    out = arguments.out or Path("runs") / f"{_slug(config.benchmark)}-{arguments.scale}-seed{arguments.seed}"
+    settings = settings.replace(**overrides)
+    if arguments.show_config:
+        print(json.dumps(settings.to_dict(), indent=2))
+        return 0
+    out = arguments.out or Path("runs") / f"{benchmark.slug}-{arguments.scale}-seed{arguments.seed}"
     result = run_pipeline(
-        config,
+        settings,
         out,
         data_path=arguments.data,
         model_path=arguments.model,
@@ -85,16 +98,29 @@ def run(arguments: argparse.Namespace) -> int:
 
 
 def evaluate(arguments: argparse.Namespace) -> int:
-    """``gprl evaluate FRONT``: score every entry of a front file on the real dynamics."""
+    """``gprl evaluate FRONT``: score every entry of a front file on the real task."""
     front = gprl.load_front(arguments.front)
+    if arguments.out is not None and arguments.out.resolve() == arguments.front.resolve():
+        raise ValueError(f"-o {arguments.out} is the front itself; write the scores to another file.")
+    env = arguments.env
+    if env is None:
+        if front.benchmark is None:
+            raise ValueError(f"{arguments.front} names no benchmark; pass --env with the task to score on.")
+        env = get_benchmark(front.benchmark)  # a name from a file: resolved, never imported
+    else:
+        env = get_benchmark(env, allow_import=True)
     transitions = gprl.Transitions.load(arguments.data) if arguments.data else None
+    gamma = arguments.gamma if arguments.gamma is not None else front.fitness_info.get("gamma") if env.kind == "gymnasium" else None
     scores = gprl.evaluate(
         front,
-        front.benchmark,
+        env,
         n_start_states=arguments.n_start_states,
         start_states=arguments.start_states,
         transitions=transitions,
         seed=arguments.seed,
+        horizon=arguments.horizon,
+        gamma=gamma,
+        progress=not arguments.no_progress,
     )
     with pd.option_context("display.max_colwidth", 80, "display.width", 160):
         print(scores.to_string(index=False))
@@ -110,7 +136,3 @@ def bench(arguments: argparse.Namespace) -> int:
     for record in run_benchmarks(quick=arguments.quick, n_generations=arguments.generations, seed=arguments.seed):
         print(json.dumps(record), flush=True)
     return 0
-
-
-def _slug(benchmark: str) -> str:
-    return benchmark.replace("gprl/", "").replace("/", "-").replace(":", "-").lower()

@@ -1,19 +1,25 @@
-"""The ``gprl`` command line: ``collect``, ``fit``, ``run``, ``search``, ``evaluate``, ``bench``.
+"""The ``gprl`` command line: ``collect``, ``fit``, ``run``, ``evaluate``, ``bench``.
 
-Every sub-command is a thin layer over the public Python API; it parses arguments, calls
-the library, and prints a human-readable summary. Long work shows a progress bar.
+Every sub-command is a thin layer over the public Python API (handlers in
+:mod:`gprl.cli.commands`); it parses arguments, calls the library and prints a readable
+summary. Long work shows a progress bar unless ``--no-progress`` is given.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
 logger = logging.getLogger("gprl")
+
+SCALES = ("smoke", "quick", "paper")  # gprl.settings.SCALES, restated so --help loads nothing
+BENCHMARK_HELP = (
+    "mountain-car, cart-pole, industrial-benchmark, a gprl id (gprl/CartPole-v0) or any registered "
+    "gymnasium id with a Box action space (Pendulum-v1; pkg.module:Env-v0 imports pkg.module)"
+)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -35,68 +41,105 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from gprl import __version__
+    from gprl.cli import commands as handlers  # handlers import the library only when called
+
     parser = argparse.ArgumentParser(
         prog="gprl",
         description="Interpretable policy equations by genetic programming on world models.",
     )
+    parser.add_argument("--version", action="version", version=f"gprl {__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _add_collect(commands, handlers)
+    _add_fit(commands, handlers)
+    _add_run(commands, handlers)
+    _add_evaluate(commands, handlers)
+    _add_bench(commands, handlers)
+    return parser
 
-    from gprl.cli import commands as handlers  # local: keeps `gprl --help` fast
 
+def _add_collect(commands: argparse._SubParsersAction, handlers: object) -> None:
     collect = commands.add_parser("collect", help="generate batch transition data for a benchmark")
-    collect.add_argument("benchmark", help="mountain-car, cart-pole, industrial-benchmark or a gymnasium id")
-    collect.add_argument("-n", "--n-transitions", type=int, default=None, help="default: the paper's size")
-    collect.add_argument("--episode-length", type=int, default=None)
-    collect.add_argument("--seed", type=int, default=0)
+    collect.add_argument("benchmark", help=BENCHMARK_HELP)
+    collect.add_argument("-n", "--n-transitions", type=int, default=None, help="transitions to record (default: the benchmark's protocol size)")
+    collect.add_argument("--episode-length", type=int, default=None, help="steps per episode (default: the protocol's)")
+    collect.add_argument("--state-names", type=_names, default=None, metavar="A,B,...", help="names of a gymnasium env's observations (default x0, x1, ...)")
+    collect.add_argument("--action-names", type=_names, default=None, metavar="A,B,...", help="names of a gymnasium env's actions (default a0, a1, ...)")
+    collect.add_argument("--seed", type=int, default=0, help="seeds the episodes and actions (default: 0)")
     collect.add_argument("-o", "--out", type=Path, default=None, help="CSV or Parquet file (default: <benchmark>.parquet)")
+    _add_progress(collect)
     collect.set_defaults(handler=handlers.collect)
 
+
+def _add_fit(commands: argparse._SubParsersAction, handlers: object) -> None:
     fit = commands.add_parser("fit", help="train a world model on a data file and report its errors")
-    fit.add_argument("data", type=Path, help="transitions file (.csv or .parquet)")
-    fit.add_argument("--world-model", default=None, help="registered world model (default: mlp; recurrent for history data)")
-    fit.add_argument("--seed", type=int, default=0)
-    fit.add_argument("--max-epochs", type=int, default=None)
+    fit.add_argument("data", type=Path, help="transitions file (.csv or .parquet; see docs/own-data.md)")
+    fit.add_argument("--world-model", default=None, help="registered world model (default: the benchmark's, mlp for unknown data)")
+    fit.add_argument("--reward", choices=("known", "learned"), default=None, help="reward and terminal from the benchmark's function or learned from the data (default: known where gprl has the function)")
+    fit.add_argument("--seed", type=int, default=0, help="seeds the weights, minibatches and data split (default: 0)")
+    fit.add_argument("--max-epochs", type=int, default=None, help="training epochs (default: the model's)")
     fit.add_argument("-o", "--out", type=Path, default=None, help="model directory (default: <data>-model)")
-    fit.add_argument("--rollout-steps", type=int, default=50, help="open-loop rollout length for the error report")
+    fit.add_argument("--rollout-steps", type=int, default=50, help="open-loop rollout length for the error report (default: 50)")
+    _add_progress(fit)
     fit.set_defaults(handler=handlers.fit)
 
+
+def _add_run(commands: argparse._SubParsersAction, handlers: object) -> None:
     run = commands.add_parser("run", help="collect, fit, search and evaluate: the whole GPRL pipeline")
-    run.add_argument("benchmark", help="mountain-car, cart-pole or industrial-benchmark")
-    run.add_argument("--scale", choices=("quick", "paper"), default="quick")
-    run.add_argument("--seed", type=int, default=0)
+    run.add_argument("benchmark", help=BENCHMARK_HELP)
+    run.add_argument("--scale", choices=SCALES, default="quick", help="built-in settings: smoke (seconds), quick (minutes, default) or paper")
+    run.add_argument("--show-config", action="store_true", help="print the resolved settings as JSON and exit")
+    run.add_argument("--seed", type=int, default=0, help="seeds data, model and search (default: 0)")
     run.add_argument("--data", type=Path, default=None, help="use this transitions file instead of collecting")
     run.add_argument("--model", type=Path, default=None, help="use this model directory instead of fitting")
     run.add_argument("--out", type=Path, default=None, help="run directory (default: runs/<benchmark>-<scale>-seed<seed>)")
     run.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
-    run.add_argument("--population-size", type=int, default=None)
-    run.add_argument("--n-generations", type=int, default=None)
-    run.add_argument("--n-start-states", type=int, default=None)
-    run.add_argument("--start-states", choices=("initial", "data"), default=None)
+    run.add_argument("--world-model", default=None, help="registered world model (default: the scale's)")
+    run.add_argument("--population-size", type=int, default=None, help="GP individuals per generation")
+    run.add_argument("--n-generations", type=int, default=None, help="generations after the initial population")
+    run.add_argument("--n-start-states", type=int, default=None, help="model rollouts scoring each policy")
+    run.add_argument("--start-states", choices=("initial", "data"), default=None, help="where model rollouts start: the start distribution or data states")
+    run.add_argument("--horizon", type=int, default=None, help="rollout length T (default: the benchmark's; needed for envs without max_episode_steps)")
+    run.add_argument("--gamma", type=float, default=None, help="discount γ (default: the benchmark's; needed for gymnasium envs)")
+    run.add_argument("--n-eval-start-states", type=int, default=None, help="real episodes scoring each front entry")
     run.add_argument("--max-seconds", type=float, default=None, help="stop the search after this wall time")
-    run.add_argument("--no-progress", action="store_true")
+    _add_progress(run)
     run.set_defaults(handler=handlers.run)
 
-    evaluate = commands.add_parser("evaluate", help="score a front.json on the real dynamics")
-    evaluate.add_argument("front", type=Path)
-    evaluate.add_argument("--n-start-states", type=int, default=1000)
-    evaluate.add_argument("--start-states", choices=("initial", "data"), default="initial")
+
+def _add_evaluate(commands: argparse._SubParsersAction, handlers: object) -> None:
+    evaluate = commands.add_parser("evaluate", help="score a front.json on the real task")
+    evaluate.add_argument("front", type=Path, help="a front.json (gprl-front/1)")
+    evaluate.add_argument("--env", default=None, help="the task to score on (default: the front's benchmark; " + BENCHMARK_HELP + ")")
+    evaluate.add_argument("--n-start-states", type=int, default=1000, help="episodes per entry (default: 1000)")
+    evaluate.add_argument("--start-states", choices=("initial", "data"), default="initial", help="the start distribution or states from --data (default: initial)")
     evaluate.add_argument("--data", type=Path, default=None, help="transitions for the 'data' protocol")
-    evaluate.add_argument("--seed", type=int, default=1)
-    evaluate.add_argument("-o", "--out", type=Path, default=None, help="write the scores as CSV")
+    evaluate.add_argument("--horizon", type=int, default=None, help="episode length T (default: the benchmark's)")
+    evaluate.add_argument("--gamma", type=float, default=None, help="discount γ (default: the front's, else the benchmark's)")
+    evaluate.add_argument("--seed", type=int, default=1, help="seeds the start states; differ from the search's (default: 1)")
+    evaluate.add_argument("-o", "--out", type=Path, default=None, help="write the scores as CSV (never over the front)")
+    _add_progress(evaluate)
     evaluate.set_defaults(handler=handlers.evaluate)
 
+
+def _add_bench(commands: argparse._SubParsersAction, handlers: object) -> None:
     bench = commands.add_parser("bench", help="measure fitness and model speed (JSON lines)")
     bench.add_argument("--quick", action="store_true", help="small sizes, for a smoke test")
-    bench.add_argument("--generations", type=int, default=3)
-    bench.add_argument("--seed", type=int, default=0)
+    bench.add_argument("--generations", type=int, default=3, help="generations timed (default: 3)")
+    bench.add_argument("--seed", type=int, default=0, help="seeds data, model and search (default: 0)")
     bench.set_defaults(handler=handlers.bench)
-    return parser
 
 
-def print_json_line(record: dict) -> None:
-    """Write one JSON-lines record to stdout (flushed, so long benchmarks stream)."""
-    print(json.dumps(record), flush=True)
+def _add_progress(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars (they are shown by default)")
+
+
+def _names(text: str) -> tuple[str, ...]:
+    names = tuple(name.strip() for name in text.split(","))
+    if not all(names):
+        raise argparse.ArgumentTypeError(f"expected comma-separated names like cos_theta,sin_theta, got {text!r}")
+    return names
 
 
 if __name__ == "__main__":

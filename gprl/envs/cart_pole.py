@@ -1,4 +1,4 @@
-"""Cart-pole balancing with CLS² physics and the GPRL task layer (spec: benchmarks.md §2)."""
+"""Cart-pole balancing with CLS² physics and the GPRL task layer (docs/benchmarks.md §2)."""
 
 from __future__ import annotations
 

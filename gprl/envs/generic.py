@@ -353,9 +353,9 @@ def box_action_bounds(env: gymnasium.Env | str) -> tuple[tuple[float, ...], tupl
         ValueError: the ``Box`` is not one-dimensional or has infinite bounds.
     """
     if isinstance(env, str):
-        from gprl.envs import resolve_benchmark
+        from gprl.envs.registry import get_benchmark
 
-        made = gymnasium.make(resolve_benchmark(env))
+        made = gymnasium.make(get_benchmark(env).id)
         try:
             return box_action_bounds(made)
         finally:

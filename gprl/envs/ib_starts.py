@@ -1,7 +1,7 @@
 """Real-dynamics evaluation of history policies on the Industrial Benchmark.
 
 The IB is partially observable, so a start state is a full Markov state of the official
-package, not an observation. Following spec §5, the real IB is run under the
+package, not an observation. Following docs/benchmarks.md §5, the real IB is run under the
 data-generation policy (i.i.d. uniform actions) with its own seed; at the chosen start
 times the instance is snapshotted (state and RNG) together with its window of the last H
 observations, and every policy is rolled out from copies of those snapshots.

@@ -1,7 +1,7 @@
 """The Industrial Benchmark, wrapping the official ``industrial-benchmark-python`` package.
 
 The physics is not reimplemented: :class:`IndustrialBenchmarkEnv` drives
-``industrial_benchmark_python.IDS.IDS`` (spec: benchmarks.md §3). The package draws all its
+``industrial_benchmark_python.IDS.IDS`` (docs/benchmarks.md §3). The package draws all its
 noise from numpy's *global* legacy RNG, so each env keeps its own copy of that RNG state and
 swaps it in only while its IDS runs; several envs side by side (and any other user of
 ``np.random``) then leave each other's trajectories untouched.

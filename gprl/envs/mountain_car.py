@@ -1,4 +1,4 @@
-"""Mountain car on the CLS² hill, with the GPRL task layer (spec: benchmarks.md §1)."""
+"""Mountain car on the CLS² hill, with the GPRL task layer (docs/benchmarks.md §1)."""
 
 from __future__ import annotations
 

@@ -27,18 +27,18 @@ from gprl.gp.operators import (
     SubtreeCrossover,
     TournamentSelection,
 )
-from gprl.gp.pareto import Candidate, ParetoFront, ParetoHallOfFame
-from gprl.gp.primitives import Constant, PolicyPrimitiveSet, Primitive, default_primitive_set
+from gprl.gp.hall_of_fame import HallOfFameEntry, ParetoHallOfFame
+from gprl.gp.primitive import Constant, Primitive
+from gprl.gp.primitive_set import PolicyPrimitiveSet, default_primitive_set
 
 __all__ = [
-    "Candidate",
     "ComplexityWeights",
     "Constant",
     "GaussianConstantMutation",
     "GrowInitializer",
     "NewRandom",
     "Operator",
-    "ParetoFront",
+    "HallOfFameEntry",
     "ParetoHallOfFame",
     "PolicyFitness",
     "PolicyIndividual",

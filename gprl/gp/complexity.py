@@ -15,10 +15,10 @@ from typing import TYPE_CHECKING, Any
 
 from deap import gp
 
-from gprl.gp.primitives import Constant
+from gprl.gp.primitive import Constant
 
 if TYPE_CHECKING:
-    from gprl.gp.primitives import PolicyPrimitiveSet
+    from gprl.gp.primitive_set import PolicyPrimitiveSet
 
 __all__ = [
     "DEFAULT_COMPLEXITY_WEIGHTS",

@@ -2,7 +2,7 @@
 
 A :class:`PolicyIndividual` is a list of ``deap.gp.PrimitiveTree`` (one per action) with a
 :class:`PolicyFitness` (the model return, maximised). Copies made here never share
-:class:`~gprl.gp.primitives.Constant` nodes with the original, so changing a copy's
+:class:`~gprl.gp.primitive.Constant` nodes with the original, so changing a copy's
 constants cannot change the original.
 
 Two text forms: DEAP's prefix form (``str(tree)``, e.g. ``add(theta, -1.5)``), which
@@ -18,10 +18,10 @@ from typing import TYPE_CHECKING, Any
 
 from deap import base, gp
 
-from gprl.gp.primitives import INFIX_PRECEDENCE, Constant
+from gprl.gp.primitive import INFIX_PRECEDENCE, Constant
 
 if TYPE_CHECKING:
-    from gprl.gp.primitives import PolicyPrimitiveSet
+    from gprl.gp.primitive_set import PolicyPrimitiveSet
 
 __all__ = [
     "PolicyFitness",

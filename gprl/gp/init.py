@@ -21,7 +21,8 @@ from deap import gp
 from gprl.gp.complexity import ComplexityWeights, TreeLimits, within_limits
 from gprl.gp.individual import PolicyIndividual
 from gprl.gp.operators import Operator
-from gprl.gp.primitives import Constant, PolicyPrimitiveSet
+from gprl.gp.primitive import Constant
+from gprl.gp.primitive_set import PolicyPrimitiveSet
 
 __all__ = ["GrowInitializer", "TreeLimits", "grow_tree", "within_limits"]
 

@@ -20,7 +20,8 @@ from deap import gp
 
 from gprl.gp.complexity import TreeLimits, within_limits
 from gprl.gp.individual import PolicyIndividual, copy_tree, fitness_value
-from gprl.gp.primitives import Constant, PolicyPrimitiveSet
+from gprl.gp.primitive import Constant
+from gprl.gp.primitive_set import PolicyPrimitiveSet
 
 __all__ = [
     "GaussianConstantMutation",

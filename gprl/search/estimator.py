@@ -31,7 +31,10 @@ from gprl.search.checkpoint import (
     restore_generator,
 )
 from gprl.exceptions import NotFittedError
-from gprl.search.fitness import ModelReturn, start_states_from
+from gprl.front import FrontEntry, ParetoFront
+from gprl.policy import Normalization, Policy
+from gprl.data.start_states import sample_start_states
+from gprl.search.fitness import ModelReturn
 from gprl.gp.complexity import ComplexityWeights, TreeLimits, individual_complexity
 from gprl.gp.individual import PolicyIndividual, fitness_value, tree_from_prefix_string
 from gprl.gp.init import GrowInitializer
@@ -42,10 +45,10 @@ from gprl.gp.operators import (
     SubtreeCrossover,
     TournamentSelection,
 )
-from gprl.gp.pareto import ParetoHallOfFame
-from gprl.gp.primitives import PolicyPrimitiveSet, default_primitive_set
-from gprl.gp.simplify import AutoCancellation, simplified_key
-from gprl.search_result import SearchResult, build_front
+from gprl.gp.hall_of_fame import ParetoHallOfFame
+from gprl.gp.primitive_set import PolicyPrimitiveSet, default_primitive_set
+from gprl.gp.cache_key import SimplifiedKey
+from gprl.gp.cancellation import AutoCancellation
 from gprl.search.inputs import policy_inputs, policy_variables
 
 logger = logging.getLogger(__name__)
@@ -178,7 +181,7 @@ class GPRL:
             resume: continue from ``checkpoint_path`` instead of starting afresh.
 
         Sets ``pareto_front_``, ``hall_of_fame_``, ``history_``, ``front_history_``,
-        ``population_``, ``fitness_stats_``, ``start_states_`` and ``result_``.
+        ``population_``, ``primitive_set_``, ``fitness_stats_`` and ``start_states_``.
         """
         self._validate()
         run = _Run(self, model, transitions, physics)
@@ -187,11 +190,10 @@ class GPRL:
         else:
             run.initialise()
         run.evolve()
-        self.result_ = run.result()
-        self.pareto_front_ = self.result_.front
+        self.pareto_front_ = run.pareto_front()
         self.hall_of_fame_ = run.hall_of_fame
-        self.history_ = self.result_.history
-        self.front_history_ = self.result_.front_history
+        self.primitive_set_ = run.primitive_set
+        self.history_, self.front_history_ = run.histories()
         self.population_ = run.population
         self.fitness_stats_ = run.fitness.stats
         self.start_states_ = run.start_states
@@ -262,7 +264,8 @@ class _Run:
         self.search = search
         self.model = model
         self.transitions = transitions
-        self.physics = physics if physics is not None else _physics_for(transitions)
+        self.benchmark = _benchmark_of(transitions)
+        self.physics = physics if physics is not None else _physics_for(self.benchmark, transitions)
         self.history = int(getattr(model, "history", 0) or 0)
         self.n_actions = len(model.action_names)
         self.variables = policy_variables(model.state_names, self.history)
@@ -270,10 +273,10 @@ class _Run:
         weights = ComplexityWeights.for_primitive_set(self.primitive_set)
         self.weights = weights.updated(search.complexity_weights) if search.complexity_weights else weights
         self.limits = TreeLimits(search.max_depth, search.max_nodes, search.max_complexity)
-        self.horizon, self.gamma, self.per_step = _return_settings(search, self.physics, self.history)
+        self.horizon, self.gamma, self.per_step = _return_settings(search, self.benchmark, self.physics, self.history)
         self.rng = np.random.default_rng(search.seed)
         start_rng = np.random.default_rng(self.rng.integers(2**63))
-        self.start_states = start_states_from(
+        self.start_states = sample_start_states(
             search.start_states,
             physics=self.physics,
             transitions=transitions,
@@ -293,7 +296,7 @@ class _Run:
             normalization=self.normalization,
             input_names=self.variables,
             cache=True,
-            cache_key=lambda trees: simplified_key(trees, self.primitive_set),
+            cache_key=SimplifiedKey(self.primitive_set),
         )
         self._build_operators()
         self.hall_of_fame = ParetoHallOfFame(self.weights, primitive_set=self.primitive_set)
@@ -492,7 +495,8 @@ class _Run:
         self._counted = (self.fitness.stats.n_evaluations, self.fitness.stats.n_cache_hits)
 
     # ------------------------------------------------------------------ results
-    def result(self) -> SearchResult:
+    def histories(self) -> tuple[pd.DataFrame, pd.DataFrame]:
+        """One row per generation, and the best fitness per complexity per generation."""
         history = pd.DataFrame(
             [{key: value for key, value in vars(record).items() if key != "best_per_complexity"} for record in self.records]
         )
@@ -503,15 +507,34 @@ class _Run:
                 for complexity, fitness in sorted(record.best_per_complexity.items())
             ]
         )
-        front = build_front(
-            self.hall_of_fame, self.primitive_set, self.model, self.model.state_names, self.history, self.normalization
-        )
-        return SearchResult(
-            front=front,
-            history=history,
-            front_history=front_history,
-            primitive_set=self.primitive_set,
-            complexity_weights=self.weights,
+        return history, front_history
+
+    def pareto_front(self) -> ParetoFront:
+        """The hall of fame's front as deployable policies, with what scoring them meant."""
+        normalization = normalization_for(self.model.state_names, self.normalization)
+        policy_options = {
+            "action_low": tuple(self.model.action_low),
+            "action_high": tuple(self.model.action_high),
+            "normalization": normalization,
+            "history": self.history,
+            "action_names": tuple(self.model.action_names),
+        }
+        entries = [
+            FrontEntry(entry.complexity, entry.model_return,
+                       Policy.from_tree(list(entry.trees), self.primitive_set, **policy_options), entry.trees)
+            for entry in self.hall_of_fame.front()
+        ]
+        return ParetoFront(
+            tuple(entries),
+            benchmark=getattr(self.transitions, "benchmark", None),
+            variables=tuple(self.model.state_names),
+            actions=tuple(self.model.action_names),
+            action_low=tuple(self.model.action_low),
+            action_high=tuple(self.model.action_high),
+            history=self.history,
+            normalization=None if normalization is None else Normalization.from_dict(normalization),
+            division_epsilon=self.primitive_set.division_epsilon,
+            complexity_weights=self.weights.to_front_format(),
             fitness_info={
                 "source": "model",
                 "horizon": self.horizon,
@@ -520,10 +543,20 @@ class _Run:
                 "n_start_states": self.search.n_start_states,
                 "per_step": self.per_step,
             },
-            normalization=self.normalization,
-            variables=tuple(self.model.state_names),
-            history_length=self.history,
         )
+
+
+def normalization_for(
+    variables: Sequence[str], normalization: tuple[np.ndarray, np.ndarray] | None
+) -> dict[str, dict[str, float]] | None:
+    """``(mean, std)`` arrays as ``{"mean": {name: x}, "std": {...}}`` (the front format's)."""
+    if normalization is None:
+        return None
+    mean, std = normalization
+    return {
+        "mean": {name: float(value) for name, value in zip(variables, mean)},
+        "std": {name: float(value) for name, value in zip(variables, std)},
+    }
 
 
 def _record_state(record: GenerationRecord) -> dict[str, Any]:
@@ -561,23 +594,50 @@ def _primitive_set(choice: Any, variables: Sequence[str]) -> PolicyPrimitiveSet:
     raise TypeError(f"primitives must be 'default', a registered name or a factory, got {choice!r}.")
 
 
-def _physics_for(transitions: Any) -> Any:
-    from gprl.envs import make_physics
+def _benchmark_of(transitions: Any) -> Any:
+    """The registry entry of the data's benchmark, or None for data that names none."""
+    from gprl.envs.registry import get_benchmark
 
-    benchmark = getattr(transitions, "benchmark", None)
-    try:
-        return make_physics(benchmark, **(getattr(transitions, "env_kwargs", None) or {}))
-    except (LookupError, ValueError, TypeError):
+    name = getattr(transitions, "benchmark", None)
+    return None if name is None else get_benchmark(name)
+
+
+def _physics_for(benchmark: Any, transitions: Any) -> Any:
+    """The benchmark's pure physics where it has one (start states and the return's T and γ)."""
+    if benchmark is None or benchmark.physics is None:
         return None
+    return benchmark.make_physics(**(getattr(transitions, "env_kwargs", None) or {}))
 
 
-def _return_settings(search: GPRL, physics: Any, history: int) -> tuple[int, float, bool]:
-    horizon = search.horizon or getattr(physics, "horizon", None) or 100
+def _return_settings(search: GPRL, benchmark: Any, physics: Any, history: int) -> tuple[int, float, bool]:
+    """T, γ and per-step from the search's settings, else the physics', else the registry's.
+
+    Data that name no benchmark (a user's plant) need ``horizon`` and ``gamma`` (or
+    ``quality``) explicitly: there is no silent default.
+    """
+    horizon = search.horizon or getattr(physics, "horizon", None)
+    if horizon is None:
+        if benchmark is None:
+            raise ValueError(
+                "the data name no benchmark, so the rollout length is unknown: pass horizon=... "
+                "(the paper's T) to GPRL, or --horizon on the command line."
+            )
+        horizon = benchmark.checked_horizon()
     if search.gamma is not None or search.quality is not None:
         gamma = search.gamma if search.gamma is not None else search.quality ** (1.0 / (horizon - 1))
+    elif physics is not None:
+        gamma = physics.gamma
+    elif benchmark is None:
+        raise ValueError(
+            "the data name no benchmark, so the discount is unknown: pass gamma=... (or quality=...) "
+            "to GPRL, or --gamma on the command line."
+        )
     else:
-        gamma = getattr(physics, "gamma", None) or 1.0
-    per_step = search.per_step if search.per_step is not None else history > 0
+        gamma = benchmark.checked_gamma()
+    if search.per_step is not None:
+        per_step = search.per_step
+    else:
+        per_step = benchmark.per_step if benchmark is not None else history > 0
     return int(horizon), float(gamma), bool(per_step)
 
 

@@ -18,7 +18,6 @@ statistics keep working; they are counted in ``stats.n_nonfinite``.
 
 from __future__ import annotations
 
-import functools
 import logging
 import time
 from collections.abc import Callable, Hashable, Sequence
@@ -28,6 +27,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from gprl.gp.cache_key import SimplifiedKey
 from gprl.search.cache import FitnessCache
 from gprl.search.interpreter import CompiledPopulation, PrimitiveSetLike, compile_population
 
@@ -36,8 +36,6 @@ logger = logging.getLogger(__name__)
 INVALID_FITNESS = -1.0e9
 """Fitness of a policy whose rollout produced NaN or infinity: far below any real return
 (the worst CPB return is -31.75, the worst IB cost per step a few hundred) yet finite."""
-
-START_STATE_PROTOCOLS = ("initial", "data")
 
 
 @dataclass
@@ -76,22 +74,6 @@ class _PolicyInputs:
         self.primitives = primitive_set.primitives
 
 
-def _simplified_key_function() -> Callable[[Any], Hashable] | None:
-    try:
-        from gprl.gp.simplify import simplified_key
-    except ImportError:
-        return None
-    return simplified_key
-
-
-def default_individual_key(trees: Sequence[Any], primitive_set: PrimitiveSetLike | None = None) -> str:
-    """Cache key of a policy: ``gprl.gp.simplify.simplified_key`` (or the trees' strings)."""
-    simplified = _simplified_key_function()
-    if simplified is None:
-        return " | ".join(str(tree) for tree in trees)
-    return simplified(trees, primitive_set)
-
-
 def _as_tree_list(individual: Any) -> list[Any]:
     """An individual is a list of trees; a bare tree (a list of nodes) is a 1-action policy."""
     if len(individual) and hasattr(individual[0], "arity"):
@@ -105,7 +87,7 @@ class ModelReturn:
     Args:
         model: a ``WorldModel``; its ``device`` hosts the rollouts.
         start_states: ``(n_start_states, n_states)``, or ``(n, history, n_states)`` windows
-            for a history model (see :func:`start_states_from`).
+            for a history model (see :func:`gprl.data.sample_start_states`).
         primitive_set: supplies ``primitives[name].torch`` for every node name.
         horizon: the paper's T.
         gamma: discount; give it or ``quality``, not both.
@@ -132,7 +114,7 @@ class ModelReturn:
             models only. Without one every start state is rolled out.
         cache: ``True`` for a fresh :class:`FitnessCache`, a cache to share, or ``False``.
         cache_key: maps an individual's list of trees to its cache key (default
-            :func:`default_individual_key`: the simplified expression, so ``add(x, 0)`` and
+            :class:`~gprl.gp.cache_key.SimplifiedKey`: the simplified expression, so ``add(x, 0)`` and
             ``x`` share an entry).
         invalid_fitness: fitness of a policy whose rollout produced NaN or infinity.
         dtype: float32 (fast) or float64.
@@ -175,7 +157,7 @@ class ModelReturn:
         self.state_names = tuple(model.state_names)
         self.n_actions = len(model.action_names)
         self.cache = FitnessCache() if cache is True else (cache or None)
-        self.cache_key = cache_key or functools.partial(default_individual_key, primitive_set=primitive_set)
+        self.cache_key = cache_key or SimplifiedKey(primitive_set)
         self.stats = FitnessStats()
 
         self.start_states = self._check_start_states(start_states)
@@ -205,7 +187,7 @@ class ModelReturn:
             raise ValueError(
                 f"start_states must have shape (n_start_states, {', '.join(map(str, expected))}) for this "
                 f"{'history' if self.history else 'Markov'} model, got {tuple(states.shape)}; "
-                "build them with start_states_from(...)."
+                "build them with gprl.data.sample_start_states(...)."
             )
         if not torch.isfinite(states).all():
             raise ValueError("start_states contain NaN or infinity; drop those rows.")
@@ -548,50 +530,3 @@ def _discount(gamma: float | None, quality: float | None, horizon: int) -> float
     if not 0 < gamma <= 1:
         raise ValueError(f"gamma must lie in (0, 1], got {gamma!r}.")
     return float(gamma)
-
-
-def start_states_from(
-    protocol: str,
-    *,
-    physics: Any = None,
-    transitions: Any = None,
-    n: int = 1000,
-    rng: np.random.Generator | int | None = None,
-    history: int | None = None,
-) -> np.ndarray:
-    """Draw the fixed start states that every individual is evaluated from.
-
-    Args:
-        protocol: ``"initial"`` draws from ``physics.sample_initial`` (the benchmark's start
-            distribution); ``"data"`` draws uniformly over the batch data's transitions
-            (without replacement while ``n`` allows), as the paper's CPB numbers imply.
-        physics: the benchmark physics, for ``"initial"``.
-        transitions: a ``Transitions``, for ``"data"``.
-        n: number of start states.
-        rng: a generator or a seed; use a different one for evaluation than for training.
-        history: window length for history models; defaults to ``transitions.history``.
-            With ``history > 0`` the result holds windows ``(n, history, n_states)``.
-    """
-    rng = np.random.default_rng(rng)
-    if not isinstance(n, int) or n < 1:
-        raise ValueError(f"n must be a positive int, got {n!r}.")
-    if protocol == "initial":
-        if physics is None:
-            raise ValueError('protocol "initial" needs physics=...; pass the benchmark physics.')
-        if history:
-            raise ValueError(
-                f'protocol "initial" gives single states but history={history}; use protocol "data" '
-                "for history models."
-            )
-        return np.asarray(physics.sample_initial(rng, n), dtype=np.float64)
-    if protocol == "data":
-        if transitions is None:
-            raise ValueError('protocol "data" needs transitions=...; pass the batch data set.')
-        history = int(getattr(transitions, "history", 0) or 0) if history is None else int(history)
-        pool = transitions.history_windows(history) if history > 0 else transitions.states
-        pool = np.asarray(pool, dtype=np.float64)
-        if len(pool) == 0:
-            raise ValueError("transitions hold no rows to draw start states from.")
-        chosen = rng.choice(len(pool), size=n, replace=n > len(pool))
-        return pool[chosen]
-    raise ValueError(f"protocol must be one of {', '.join(START_STATE_PROTOCOLS)}, got {protocol!r}.")

@@ -12,7 +12,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from gprl.gp.expression import lagged_variable_names
+from gprl.expressions import lagged_variable_names
 
 
 def policy_variables(state_names: Sequence[str], history: int) -> tuple[str, ...]:

@@ -36,7 +36,7 @@ SHARED = -1  # slot group of nodes that read no input (constants and their combi
 
 
 class PrimitiveSetLike(Protocol):
-    """What the interpreter needs from ``gprl.gp.primitives.PolicyPrimitiveSet``."""
+    """What the interpreter needs from ``gprl.gp.primitive_set.PolicyPrimitiveSet``."""
 
     variable_names: Sequence[str]
     primitives: Mapping[str, Any]  # name -> object with a ``torch`` callable

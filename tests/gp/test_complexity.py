@@ -16,7 +16,8 @@ from gprl.gp.complexity import (
     within_limits,
 )
 from gprl.gp.individual import PolicyIndividual, tree_from_prefix_string
-from gprl.gp.primitives import Primitive, default_primitive_set
+from gprl.gp.primitive import Primitive
+from gprl.gp.primitive_set import default_primitive_set
 
 PRIMITIVE_SET = default_primitive_set(("theta", "rho"))
 

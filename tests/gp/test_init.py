@@ -8,7 +8,8 @@ import pytest
 from gprl.gp.complexity import individual_complexity
 from gprl.gp.individual import check_tree
 from gprl.gp.init import GrowInitializer, grow_tree
-from gprl.gp.primitives import Constant, default_primitive_set
+from gprl.gp.primitive import Constant
+from gprl.gp.primitive_set import default_primitive_set
 
 VARIABLES = ("theta", "theta_dot", "rho", "rho_dot")
 PRIMITIVE_SET = default_primitive_set(VARIABLES)

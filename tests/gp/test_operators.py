@@ -16,7 +16,8 @@ from gprl.gp.operators import (
     SubtreeCrossover,
     TournamentSelection,
 )
-from gprl.gp.primitives import Constant, default_primitive_set
+from gprl.gp.primitive import Constant
+from gprl.gp.primitive_set import default_primitive_set
 
 VARIABLES = ("theta", "theta_dot", "rho", "rho_dot")
 PRIMITIVE_SET = default_primitive_set(VARIABLES)

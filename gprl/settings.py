@@ -1,0 +1,167 @@
+"""Experiment settings per benchmark and scale: the one table ``gprl run``, the examples and ``gprl bench`` read.
+
+Library defaults live in the constructor signatures (``GPRL``, ``MLPWorldModel``, ...); this
+table holds only what an *experiment* chooses on top of them: data size, world model,
+population, generations, start states and evaluation size, at three scales:
+
+* ``"paper"``: the GPRL paper's settings (Hein, Udluft & Runkler 2018, Table 2 and §4);
+* ``"quick"``: minutes on a laptop, for a first look;
+* ``"smoke"``: seconds, every step runs but nothing is meaningful (CI, ``--quick`` examples).
+
+Any other gymnasium env gets the generic rows (:data:`GENERIC`), with start states from the
+data because gprl cannot sample its start distribution. ``gprl run BENCHMARK --scale S
+--show-config`` prints the resolved settings.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from gprl.envs.registry import Benchmark, get_benchmark
+
+SCALES = ("smoke", "quick", "paper")
+
+__all__ = ["GENERIC", "SCALES", "ExperimentSettings", "experiment_settings"]
+
+
+@dataclass(frozen=True)
+class ExperimentSettings:
+    """One GPRL experiment: data, world model, search and evaluation.
+
+    Attributes:
+        benchmark: the benchmark's id (``get_benchmark(name).id``).
+        scale: ``"smoke"``, ``"quick"`` or ``"paper"`` (where the other values came from).
+        seed: seeds the data, the model and the search.
+        n_transitions: batch transitions to collect; None for the benchmark's protocol size.
+        world_model: registered world-model name (``gprl.world_models``).
+        hidden_sizes: hidden layers of each per-variable MLP; None for the model's default.
+        max_epochs: world-model training epochs; None for the model's default.
+        population_size: GP individuals per generation.
+        n_generations: generations after the initial population.
+        n_start_states: model rollouts scoring each policy.
+        start_states: where model rollouts start: ``"initial"`` or ``"data"``.
+        horizon: rollout length T; None for the benchmark's.
+        gamma: discount γ; None for the benchmark's.
+        n_eval_start_states: real episodes scoring each front entry.
+        checkpoint_every: generations between checkpoints.
+        max_seconds: also stop the search after this wall time; None for no limit.
+    """
+
+    benchmark: str
+    scale: str = "quick"
+    seed: int = 0
+    n_transitions: int | None = None
+    world_model: str = "mlp"
+    hidden_sizes: tuple[int, ...] | None = None
+    max_epochs: int | None = None
+    population_size: int = 100
+    n_generations: int = 40
+    n_start_states: int = 1000
+    start_states: str = "initial"
+    horizon: int | None = None
+    gamma: float | None = None
+    n_eval_start_states: int = 1000
+    checkpoint_every: int = 5
+    max_seconds: float | None = None
+
+    def replace(self, **changes: Any) -> ExperimentSettings:
+        """A copy with ``changes`` applied; unknown names are refused with the known ones."""
+        unknown = sorted(set(changes) - {f.name for f in dataclasses.fields(self)})
+        if unknown:
+            known = ", ".join(f.name for f in dataclasses.fields(self))
+            raise ValueError(f"unknown experiment setting(s) {', '.join(unknown)}; settings are {known}.")
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The settings as JSON-ready values (tuples as lists)."""
+        return {key: list(value) if isinstance(value, tuple) else value for key, value in dataclasses.asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> ExperimentSettings:
+        """Settings saved by :meth:`to_dict` (a run directory's ``config.json``).
+
+        Raises:
+            ValueError: a key that is not a setting, or no benchmark.
+        """
+        if not isinstance(values, Mapping) or "benchmark" not in values:
+            raise ValueError(f"experiment settings need at least a benchmark, got {str(values)[:80]}.")
+        values = dict(values)
+        if values.get("hidden_sizes") is not None:
+            values["hidden_sizes"] = tuple(values["hidden_sizes"])
+        return cls(benchmark=values.pop("benchmark")).replace(**values)
+
+    def model_options(self) -> dict[str, Any]:
+        """Constructor arguments of the world model that this experiment sets."""
+        options: dict[str, Any] = {"seed": self.seed}
+        if self.hidden_sizes is not None:
+            options["hidden_sizes"] = self.hidden_sizes
+        if self.max_epochs is not None:
+            options["max_epochs"] = self.max_epochs
+        return options
+
+    def search_options(self) -> dict[str, Any]:
+        """Constructor arguments of :class:`gprl.GPRL` that this experiment sets."""
+        return {
+            "population_size": self.population_size,
+            "n_generations": self.n_generations,
+            "n_start_states": self.n_start_states,
+            "start_states": self.start_states,
+            "horizon": self.horizon,
+            "gamma": self.gamma,
+            "max_seconds": self.max_seconds,
+            "checkpoint_every": self.checkpoint_every,
+            "seed": self.seed,
+        }
+
+
+_SMOKE = {"n_transitions": 1000, "hidden_sizes": (8,), "max_epochs": 10, "population_size": 20,
+          "n_generations": 2, "n_start_states": 30, "n_eval_start_states": 30}
+
+# (benchmark id, scale) -> the settings that differ from ExperimentSettings' defaults.
+_TABLE: dict[tuple[str, str], dict[str, Any]] = {
+    ("gprl/MountainCar-v0", "smoke"): {**_SMOKE, "horizon": 50},
+    ("gprl/MountainCar-v0", "quick"): {"population_size": 100, "n_generations": 40, "n_start_states": 1000},
+    ("gprl/MountainCar-v0", "paper"): {"population_size": 100, "n_generations": 200, "n_start_states": 1000},
+    ("gprl/CartPole-v0", "smoke"): {**_SMOKE, "horizon": 30, "start_states": "data"},
+    ("gprl/CartPole-v0", "quick"): {"population_size": 200, "n_generations": 30, "n_start_states": 300,
+                                    "start_states": "data"},
+    ("gprl/CartPole-v0", "paper"): {"population_size": 1000, "n_generations": 1000, "n_start_states": 1000,
+                                    "start_states": "data"},
+    ("gprl/IndustrialBenchmark-v0", "smoke"): {"n_transitions": 3000, "max_epochs": 2, "population_size": 10,
+                                               "n_generations": 1, "n_start_states": 10, "start_states": "data",
+                                               "n_eval_start_states": 3, "world_model": "recurrent"},
+    ("gprl/IndustrialBenchmark-v0", "quick"): {"population_size": 30, "n_generations": 5, "n_start_states": 50,
+                                               "start_states": "data", "n_eval_start_states": 10,
+                                               "n_transitions": 20_000, "world_model": "recurrent"},
+    ("gprl/IndustrialBenchmark-v0", "paper"): {"population_size": 1000, "n_generations": 1000,
+                                               "n_start_states": 1000, "start_states": "data",
+                                               "n_eval_start_states": 100, "world_model": "recurrent"},
+}
+
+# Any other gymnasium env: start states from the data (gprl cannot sample its start distribution).
+GENERIC: dict[str, dict[str, Any]] = {
+    "smoke": {**_SMOKE, "start_states": "data", "n_eval_start_states": 5},
+    "quick": {"population_size": 100, "n_generations": 20, "n_start_states": 300, "start_states": "data",
+              "n_eval_start_states": 100},
+    "paper": {"population_size": 1000, "n_generations": 1000, "n_start_states": 1000, "start_states": "data",
+              "n_eval_start_states": 1000},
+}
+
+
+def experiment_settings(benchmark: str | Benchmark, scale: str = "quick", *, seed: int = 0) -> ExperimentSettings:
+    """The built-in settings of ``benchmark`` at ``scale``.
+
+    Raises:
+        ValueError: an unknown scale.
+        UnknownNameError: an unknown benchmark (from the registry).
+    """
+    if scale not in SCALES:
+        raise ValueError(f"scale must be one of {', '.join(SCALES)}, got {scale!r}.")
+    entry = get_benchmark(benchmark)
+    row = _TABLE.get((entry.id, scale))
+    if row is None:
+        row = {**GENERIC[scale], "world_model": entry.world_model, "horizon": entry.horizon, "gamma": entry.gamma}
+    return ExperimentSettings(benchmark=entry.id, scale=scale, seed=seed, **row)

@@ -1,0 +1,120 @@
+"""The generation loop: reproducibility, checkpoints and resume, stopping rules, validation."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import pytest
+
+import gprl
+from gprl.search.estimator import GPRL, operator_counts
+from gprl.exceptions import NotFittedError
+from gprl.models.true_dynamics import TrueDynamicsModel
+
+SMALL = dict(population_size=24, n_start_states=16, horizon=40, n_mutation_copies=2)
+
+
+@pytest.fixture(scope="module")
+def mountain_car():
+    data = gprl.collect_transitions("gprl/MountainCar-v0", 2000, seed=0)
+    return TrueDynamicsModel("gprl/MountainCar-v0"), data
+
+
+def front_rows(search: GPRL) -> list[tuple]:
+    return [(c.complexity, c.model_return, c.expression) for c in search.pareto_front_]
+
+
+def test_operator_counts_follow_the_paper_ratios():
+    assert operator_counts(1000, GPRL().rates()) == {
+        "crossover": 450, "reproduction": 50, "cancellation": 100, "mutation": 100, "new_random": 300,
+    }
+
+
+def test_operator_counts_fill_small_populations_exactly():
+    for size in range(1, 40):
+        counts = operator_counts(size, GPRL().rates())
+        assert sum(counts.values()) == size and counts["crossover"] % 2 == 0 and min(counts.values()) >= 0
+
+
+def test_same_seed_gives_the_identical_front(mountain_car):
+    model, data = mountain_car
+    first = GPRL(n_generations=3, seed=7, **SMALL).fit(model, data)
+    second = GPRL(n_generations=3, seed=7, **SMALL).fit(model, data)
+    assert front_rows(first) == front_rows(second)
+    assert first.history_["best_fitness"].tolist() == second.history_["best_fitness"].tolist()
+
+
+def test_different_seeds_give_different_searches(mountain_car):
+    model, data = mountain_car
+    first = GPRL(n_generations=2, seed=1, **SMALL).fit(model, data)
+    second = GPRL(n_generations=2, seed=2, **SMALL).fit(model, data)
+    assert front_rows(first) != front_rows(second)
+
+
+def test_best_fitness_never_decreases_and_front_is_non_dominated(mountain_car):
+    model, data = mountain_car
+    search = GPRL(n_generations=4, seed=3, **SMALL).fit(model, data)
+    best = search.history_["best_fitness"].tolist()
+    assert best == sorted(best)
+    front = search.pareto_front_
+    complexities = [c.complexity for c in front]
+    returns = [c.model_return for c in front]
+    assert complexities == sorted(complexities) and returns == sorted(returns)
+    assert len(set(returns)) == len(returns)
+
+
+def test_killed_and_resumed_run_ends_with_the_uninterrupted_front(mountain_car, tmp_path):
+    model, data = mountain_car
+    uninterrupted = GPRL(n_generations=6, seed=11, **SMALL).fit(model, data)
+
+    checkpoint = tmp_path / "checkpoint.json"
+    # "Kill" after generation 3: a callback stops the run right after the checkpoint of gen 3.
+    GPRL(n_generations=6, seed=11, checkpoint_path=checkpoint, checkpoint_every=3,
+         callbacks=[lambda record: record.generation == 3], **SMALL).fit(model, data)
+    assert json.loads(checkpoint.read_text())["generation"] == 3
+    resumed = GPRL(n_generations=6, seed=11, checkpoint_path=checkpoint, checkpoint_every=3,
+                   **SMALL).fit(model, data, resume=True)
+
+    assert front_rows(resumed) == front_rows(uninterrupted)
+    assert resumed.history_["best_fitness"].tolist() == uninterrupted.history_["best_fitness"].tolist()
+    assert resumed.history_["generation"].tolist() == list(range(7))
+
+
+def test_resume_without_checkpoint_names_the_missing_file(mountain_car, tmp_path):
+    model, data = mountain_car
+    with pytest.raises(FileNotFoundError, match="no checkpoint at"):
+        GPRL(checkpoint_path=tmp_path / "none.json", **SMALL).fit(model, data, resume=True)
+
+
+def test_stagnation_stops_the_run(mountain_car):
+    model, data = mountain_car
+    search = GPRL(n_generations=50, stagnation_generations=2, seed=0, **SMALL).fit(model, data)
+    assert len(search.history_) < 51
+
+
+def test_rates_that_do_not_sum_to_one_are_refused(mountain_car):
+    model, data = mountain_car
+    with pytest.raises(ValueError, match=re.escape("operator rates must be non-negative and sum to 1")):
+        GPRL(crossover_rate=0.9, **SMALL).fit(model, data)
+
+
+def test_unknown_operator_role_is_refused(mountain_car):
+    model, data = mountain_car
+    with pytest.raises(ValueError, match="unknown operator role"):
+        GPRL(operators={"mutaton": "gaussian-constant-mutation"}, **SMALL).fit(model, data)
+
+
+def test_unfitted_search_names_the_call_to_make():
+    with pytest.raises(NotFittedError, match=re.escape("call GPRL(...).fit(model, transitions) first")):
+        GPRL().pareto_front_
+
+
+def test_history_counts_evaluations_and_front_policies_act(mountain_car):
+    model, data = mountain_car
+    search = GPRL(n_generations=2, seed=5, **SMALL).fit(model, data)
+    history = search.history_
+    assert {"generation", "best_fitness", "mean_fitness", "n_evaluations", "n_cache_hits", "seconds", "front_size"} <= set(history)
+    assert 0 < history["n_evaluations"].iloc[0] <= SMALL["population_size"]  # duplicates run once
+    actions = search.pareto_front_.entries[0].policy(data.states[:5])
+    assert actions.shape == (5, 1)
