@@ -24,6 +24,7 @@ import pandas as pd
 
 from gprl.data.start_states import START_STATE_PROTOCOLS, sample_start_states
 from gprl.envs.registry import Benchmark, get_benchmark
+from gprl.progress import ProgressBar
 
 logger = logging.getLogger(__name__)
 
@@ -46,7 +47,7 @@ def evaluate(
     horizon: int | None = None,
     gamma: float | None = None,
     env_kwargs: dict[str, Any] | None = None,
-    progress: bool = False,
+    progress: bool | None = None,
 ) -> pd.DataFrame:
     """Score every policy of ``front`` (or a single ``Policy``) on the real task ``env``.
 
@@ -61,7 +62,8 @@ def evaluate(
         horizon, gamma: override the benchmark's T and γ (needed for gymnasium envs whose
             spec has no horizon and whose discount gprl cannot know).
         env_kwargs: constructor arguments of the physics or env (default: the data's).
-        progress: show a progress bar over the entries.
+        progress: show a progress bar over the entries; None: when a person watches (a
+            terminal or a notebook).
 
     Returns:
         One row per entry: complexity, model_return, real_return, success_rate (the share of
@@ -101,7 +103,7 @@ def _score(
     horizon: int | None,
     gamma: float | None,
     kwargs: dict[str, Any],
-    progress: bool,
+    progress: bool | None,
 ) -> list[tuple[float, float]]:
     if benchmark.kind == "industrial":
         return _evaluate_industrial_benchmark(entries, n, rng, horizon or benchmark.checked_horizon(), kwargs, progress)
@@ -153,7 +155,7 @@ def _evaluate_gymnasium(
     horizon: int,
     gamma: float,
     kwargs: dict[str, Any],
-    progress: bool,
+    progress: bool | None,
 ) -> list[tuple[float, float]]:
     """Episodes on the env itself; every entry sees the same reset seeds (common random numbers)."""
     import gymnasium
@@ -191,7 +193,7 @@ def _evaluate_industrial_benchmark(
     rng: np.random.Generator,
     horizon: int,
     env_kwargs: dict[str, Any],
-    progress: bool,
+    progress: bool | None,
 ) -> list[tuple[float, float]]:
     from gprl.envs.ib_starts import industrial_benchmark_starts, rollout_industrial_benchmark
 
@@ -220,12 +222,11 @@ def _entries(front: Any) -> list[_Scored]:
         )
     if not len(front):
         raise ValueError("the front has no entries to evaluate.")
-    return [_Scored(float(entry.complexity), float(entry.model_return), entry.policy) for entry in front]
+    return [_Scored(entry.complexity, float(entry.model_return), entry.policy) for entry in front]
 
 
-def _progress(items: Iterable[Any], enabled: bool, description: str) -> Iterable[Any]:
-    if not enabled:
-        return items
-    from tqdm.auto import tqdm
-
-    return tqdm(items, desc=f"evaluating on {description}", unit="policy", dynamic_ncols=True)
+def _progress(items: Sequence[Any], enabled: bool | None, description: str) -> Iterable[Any]:
+    with ProgressBar(enabled, total=len(items), description=f"evaluating on {description}", unit="policy") as bar:
+        for item in items:
+            yield item
+            bar.update()

@@ -56,7 +56,7 @@ def collect_transitions(
     history: int | None = None,
     state_names: Sequence[str] | None = None,
     action_names: Sequence[str] | None = None,
-    progress: bool = False,
+    progress: bool | None = None,
     **env_kwargs: Any,
 ) -> Transitions:
     """Collect random-action batch data from an env, following the paper's protocols.
@@ -84,7 +84,8 @@ def collect_transitions(
             variables (``("cos_theta", "sin_theta", "theta_dot")`` for ``Pendulum-v1``);
             default ``x0, x1, ...``. gprl benchmarks name their own states.
         action_names: names of a gymnasium env's actions; default ``a0, a1, ...``.
-        progress: show a tqdm progress bar (Industrial Benchmark and other gymnasium envs).
+        progress: show a progress bar (Industrial Benchmark and other gymnasium envs); None: when
+            a person watches (a terminal or a notebook), see :mod:`gprl.progress`.
         **env_kwargs: constructor arguments of the physics or env (``force_scale=5.0``),
             stored in ``Transitions.env_kwargs``.
     """
@@ -134,7 +135,7 @@ def _collect_from_env(
     episode_length: int | None,
     state_names: Sequence[str] | None,
     action_names: Sequence[str] | None,
-    progress: bool,
+    progress: bool | None,
     options: dict[str, Any],
 ) -> Transitions:
     """Step a gymnasium env, closing it afterwards where ``collect_transitions`` made it."""

@@ -32,6 +32,7 @@ import pandas as pd
 from gprl.data import validation
 from gprl.data.transitions import Transitions
 from gprl.envs.physics import Physics
+from gprl.progress import ProgressBar
 
 ACTION_PROCESSES = ("iid", "random_walk")
 
@@ -129,7 +130,7 @@ def collect_industrial_benchmark(
     n_transitions: int,
     episode_length: int,
     *,
-    progress: bool,
+    progress: bool | None,
     action_process: str,
     action_step_std: float,
     rng: np.random.Generator,
@@ -148,7 +149,7 @@ def collect_industrial_benchmark(
     sampler = _ActionSequence((-1.0,) * 3, (1.0,) * 3, action_process, action_step_std, rng)
     recorder = _Recorder()
     n_episodes = math.ceil(n_transitions / episode_length)
-    with _progress_bar(progress, n_transitions, "Industrial Benchmark") as bar:
+    with ProgressBar(progress, total=n_transitions, description="Industrial Benchmark", unit="transition") as bar:
         for episode in range(n_episodes):
             # Data episodes run past the env's horizon T; its truncation flag is ignored here.
             env = IndustrialBenchmarkEnv(setpoint=setpoints[episode % len(setpoints)], **env_kwargs)
@@ -178,7 +179,7 @@ def collect_from_gymnasium(
     n_transitions: int,
     episode_length: int,
     *,
-    progress: bool,
+    progress: bool | None,
     action_process: str,
     action_step_std: float,
     rng: np.random.Generator,
@@ -206,7 +207,7 @@ def collect_from_gymnasium(
     recorder = _Recorder()
     episode = 0
     spec = getattr(env, "spec", None)
-    with _progress_bar(progress, n_transitions, getattr(spec, "id", "env")) as bar:
+    with ProgressBar(progress, total=n_transitions, description=getattr(spec, "id", "env"), unit="transition") as bar:
         while len(recorder) < n_transitions:
             observation, _ = env.reset(seed=int(rng.integers(2**31 - 1)))
             length = min(episode_length, n_transitions - len(recorder))
@@ -349,23 +350,3 @@ def _build_frame(
     return pd.DataFrame(columns)
 
 
-class _progress_bar:  # noqa: N801 - used like a function in a with statement
-    """A tqdm bar when asked for, else a do-nothing stand-in with the same ``update``."""
-
-    def __init__(self, enabled: bool, total: int, description: str) -> None:
-        self.bar = None
-        if enabled:
-            from tqdm.auto import tqdm
-
-            self.bar = tqdm(total=total, desc=description, unit="transition")
-
-    def __enter__(self) -> _progress_bar:
-        return self
-
-    def __exit__(self, *exc_info: object) -> None:
-        if self.bar is not None:
-            self.bar.close()
-
-    def update(self, n: int) -> None:
-        if self.bar is not None:
-            self.bar.update(n)

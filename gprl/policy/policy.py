@@ -10,9 +10,11 @@ torch forms are compiled by :mod:`gprl.policy.compile`.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from functools import cached_property
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -264,6 +266,42 @@ class Policy:
         outputs = self.raw_outputs(observations)
         outputs = np.where(np.isfinite(outputs), outputs, 0.0)
         return np.clip(outputs, np.array(self.action_low), np.array(self.action_high))
+
+    def predict(
+        self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[np.ndarray, None]:
+        """Actions for an observation (or a batch), shaped as stable-baselines3's ``predict``.
+
+        The policy is deterministic and has no recurrent state, so ``state``,
+        ``episode_start`` and ``deterministic`` are accepted for drop-in use and ignored.
+
+        Returns:
+            ``(actions, None)``: actions ``(n_actions,)`` for one observation, ``(n,
+            n_actions)`` for a batch, clipped to the action bounds.
+        """
+        return self(np.asarray(observation, dtype=np.float64)), None
+
+    def save(self, path: str | os.PathLike[str], *, benchmark: str | None = None) -> Path:
+        """Write the policy as a ``gprl-policy/1`` JSON file (docs/front-format.md), atomically."""
+        from gprl.atomic import write_text_atomically
+        from gprl.front_format import encode_policy
+
+        return write_text_atomically(Path(path), encode_policy(self, benchmark))
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> Policy:
+        """Read a policy written by :meth:`save`; its expressions are parsed, never evaluated.
+
+        Raises:
+            FileNotFoundError: no such file.
+            ValueError: not a ``gprl-policy/1`` file, or an invalid key or expression; the
+                message names the file and the key.
+        """
+        from gprl.front_format import decode_policy
+
+        path = Path(path)
+        policy, _ = decode_policy(path.read_text(encoding="utf-8"), f"policy file {str(path)!r}")
+        return policy
 
     def to_numpy(self) -> Callable[[np.ndarray], np.ndarray]:
         """A standalone numpy function observations ``(n, n_inputs)`` -> actions

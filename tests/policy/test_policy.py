@@ -225,3 +225,24 @@ def test_user_primitives_outside_the_grammar_still_compile():
     assert str(policy) == "rho + sin(theta)"  # sympy's notation: the grammar has no sin
     with pytest.raises(ValueError, match="cannot be written in the front format"):
         policy.expression_strings
+
+
+def test_predict_answers_like_stable_baselines3():
+    policy = Policy.from_strings(["theta", "0 - rho"], ("theta", "rho"), action_low=[-1, -1], action_high=[1, 1])
+    actions, state = policy.predict([0.5, 2.0])
+    assert state is None
+    np.testing.assert_array_equal(actions, [0.5, -1.0])
+    batch, _ = policy.predict(np.array([[0.5, 2.0], [-0.2, 0.1]]), deterministic=True)
+    np.testing.assert_array_equal(batch, [[0.5, -1.0], [-0.2, -0.1]])
+
+
+def test_a_saved_policy_loads_back_equal_and_a_front_file_is_refused(tmp_path):
+    normalization = {"mean": {"p": 50.0, "h": 30.0}, "std": {"p": 20.0, "h": 10.0}}
+    policy = Policy.from_strings(["h_0 - 0.123456789*h_1", "p_1 / h_0"], ("p", "h"), history=2,
+                                 action_low=[-1, -1], action_high=[1, 1], normalization=normalization,
+                                 action_names=("dv", "dg"))
+    path = policy.save(tmp_path / "policy.json", benchmark="gprl/IndustrialBenchmark-v0")
+    assert Policy.load(path) == policy
+    (tmp_path / "front.json").write_text(path.read_text().replace("gprl-policy/1", "gprl-front/1"))
+    with pytest.raises(ValueError, match=re.escape("expected 'gprl-policy/1'")):
+        Policy.load(tmp_path / "front.json")
