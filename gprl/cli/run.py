@@ -12,6 +12,8 @@ loses nothing and ``--resume`` continues the search from its last checkpoint::
     front.json         the Pareto front (gprl-front/1, docs/front-format.md)
     front_real.csv     the front's returns on the real task from fresh start states, for
                        every start-state protocol the benchmark reports (its registry entry)
+    zero_action_real.csv  the same for the policy that always acts 0: the bar an equation
+                       must clear to be worth deploying
 """
 
 from __future__ import annotations
@@ -30,7 +32,9 @@ from gprl.atomic import write_json_atomically
 from gprl.data import Transitions, collect_transitions
 from gprl.envs.registry import get_benchmark
 from gprl.evaluation import evaluate
+from gprl.front import ParetoFront
 from gprl.models import load_model, make, model_class
+from gprl.policy import Policy
 from gprl.search.estimator import GPRL
 from gprl.settings import ExperimentSettings
 
@@ -47,16 +51,21 @@ class RunResult:
     front_scores: pd.DataFrame
     history: pd.DataFrame
     seconds: float
+    zero_action_scores: pd.DataFrame | None = None
 
     def summary(self) -> str:
-        """The readable front, with model and real returns."""
+        """The readable front, with model and real returns, and the zero action's for reference."""
         table = self.front_scores.to_string(index=False, float_format=lambda value: f"{value:.4g}")
         last = self.history.iloc[-1]
-        return (
-            f"GPRL run in {self.directory} ({self.seconds:.0f} s, {int(last['generation'])} generations)\n"
-            f"Pareto front (model_return: on the world model; real_return/success_rate: on the real "
-            f"task from fresh start states):\n{table}"
-        )
+        lines = [
+            f"GPRL run in {self.directory} ({self.seconds:.0f} s, {int(last['generation'])} generations)",
+            "Pareto front (model_return: on the world model; real_return/success_rate: on the real "
+            f"task from fresh start states):\n{table}",
+        ]
+        if self.zero_action_scores is not None:
+            zero = ", ".join(f"{row.real_return:.4g} ({row.start_states} starts)" for row in self.zero_action_scores.itertuples())
+            lines.append(f"The zero action's real return, for reference: {zero}")
+        return "\n".join(lines)
 
 
 def run_pipeline(
@@ -90,12 +99,33 @@ def run_pipeline(
     search.front_history_.to_csv(directory / "front_history.csv", index=False)
     front = search.pareto_front_
     front.save(directory / "front.json")
-    scores = pd.concat(
+    options = {"n_eval": settings.n_eval_start_states, "data": data, "progress": progress}
+    scores = _real_scores(front, benchmark, settings, **options)
+    scores.to_csv(directory / "front_real.csv", index=False)
+    zero = _real_scores(zero_action(front), benchmark, settings, **options)
+    zero.to_csv(directory / "zero_action_real.csv", index=False)
+    return RunResult(directory, scores, search.history_, time.perf_counter() - started, zero)
+
+
+def zero_action(front: ParetoFront) -> Policy:
+    """The policy that always acts 0 (clipped to the bounds), over the front's inputs."""
+    return Policy.from_strings(["0"] * len(front.actions), front.variables, action_low=front.action_low,
+                               action_high=front.action_high, history=front.history,
+                               normalization=front.normalization, division_epsilon=front.division_epsilon,
+                               action_names=front.actions)
+
+
+def _real_scores(
+    policies: ParetoFront | Policy, benchmark: Any, settings: ExperimentSettings, *, n_eval: int,
+    data: Transitions, progress: bool,
+) -> pd.DataFrame:
+    """Real-task scores for every start-state protocol the benchmark reports."""
+    return pd.concat(
         [
             evaluate(
-                front,
+                policies,
                 benchmark,
-                n_start_states=settings.n_eval_start_states,
+                n_start_states=n_eval,
                 start_states=protocol,
                 transitions=data,
                 seed=settings.seed + EVALUATION_SEED_OFFSET,
@@ -108,8 +138,6 @@ def run_pipeline(
         ],
         ignore_index=True,
     )
-    scores.to_csv(directory / "front_real.csv", index=False)
-    return RunResult(directory, scores, search.history_, time.perf_counter() - started)
 
 
 def _resume_settings(directory: Path, settings: ExperimentSettings) -> ExperimentSettings:

@@ -48,7 +48,8 @@ def test_run_writes_the_run_directory_and_resumes(tmp_path, capsys):
     assert main(arguments) == 0
     summary = capsys.readouterr().out
     assert "Pareto front" in summary and "real_return" in summary
-    for name in ("config.json", "data.parquet", "model", "checkpoint.json", "history.csv", "front.json", "front_real.csv"):
+    for name in ("config.json", "data.parquet", "model", "checkpoint.json", "history.csv", "front.json", "front_real.csv",
+                 "zero_action_real.csv"):
         assert (out / name).exists(), name
     front = gprl.load_front(out / "front.json")
     assert front.benchmark == "gprl/MountainCar-v0" and len(front) >= 1
