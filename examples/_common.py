@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import difflib
+import inspect
 import logging
 import sys
 import time
@@ -56,8 +57,9 @@ class FrontsConfig:
 
     Attributes:
         env_id: the gymnasium id of the benchmark.
-        n_transitions: random-action batch transitions per seed, as in the paper.
-        hidden_sizes: hidden layers of each per-variable world-model MLP (the paper's 3 x 10).
+        n_transitions: random-action batch transitions per seed; none for the paper's protocol size.
+        hidden_sizes: hidden layers of each per-variable world-model MLP, by default
+            MLPWorldModel's (the paper's 3 x 10).
         max_epochs: world-model training epochs; none for MLPWorldModel's default.
         population_size: GP individuals per generation.
         n_generations: generations after the initial population.
@@ -73,8 +75,8 @@ class FrontsConfig:
     """
 
     env_id: str
-    n_transitions: int = 10_000
-    hidden_sizes: tuple[int, ...] = (10, 10, 10)
+    n_transitions: int | None = None
+    hidden_sizes: tuple[int, ...] = inspect.signature(gprl.MLPWorldModel).parameters["hidden_sizes"].default
     max_epochs: int | None = None
     population_size: int
     n_generations: int

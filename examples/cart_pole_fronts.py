@@ -57,6 +57,7 @@ class CartPoleFronts(FrontsConfig):
     n_start_states: int = PAPER.n_start_states
     start_states: StartStates = PAPER.start_states
     horizon: int = get_benchmark(PAPER.benchmark).checked_horizon(PAPER.horizon)
+    n_eval_start_states: int = PAPER.n_eval_start_states
     eval_start_states: StartStates = "data"
 
 

@@ -12,6 +12,7 @@ import numpy as np
 import pandas as pd
 
 import gprl
+from gprl.cli.main import given
 from gprl.envs.registry import get_benchmark
 
 
@@ -63,7 +64,7 @@ def fit(arguments: argparse.Namespace) -> int:
     out = arguments.out or arguments.data.with_name(arguments.data.stem + "-model")
     model.save(out)
     print(f"fitted {name} world model on {len(data):,} transitions in {seconds:.1f} s -> {out}")
-    print(model_report(model, data, rollout_steps=arguments.rollout_steps, seed=arguments.seed))
+    print(model_report(model, data, seed=arguments.seed, **given(arguments, "rollout_steps")))
     return 0
 
 
@@ -114,10 +115,8 @@ def evaluate(arguments: argparse.Namespace) -> int:
     scores = gprl.evaluate(
         front,
         env,
-        n_start_states=arguments.n_start_states,
-        start_states=arguments.start_states,
+        **given(arguments, "n_start_states", "start_states", "seed"),
         transitions=transitions,
-        seed=arguments.seed,
         horizon=arguments.horizon,
         gamma=gamma,
         progress=not arguments.no_progress,
@@ -133,6 +132,7 @@ def bench(arguments: argparse.Namespace) -> int:
     """``gprl bench``: JSON lines with generation time, model throughput and cache hit rate."""
     from gprl.cli.bench import run_benchmarks
 
-    for record in run_benchmarks(quick=arguments.quick, n_generations=arguments.generations, seed=arguments.seed):
+    options = {"n_generations": arguments.generations} if arguments.generations is not None else {}
+    for record in run_benchmarks(quick=arguments.quick, seed=arguments.seed, **options):
         print(json.dumps(record), flush=True)
     return 0

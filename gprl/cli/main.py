@@ -66,7 +66,8 @@ def _add_collect(commands: argparse._SubParsersAction, handlers: object) -> None
     collect.add_argument("--episode-length", type=int, default=None, help="steps per episode (default: the protocol's)")
     collect.add_argument("--state-names", type=_names, default=None, metavar="A,B,...", help="names of a gymnasium env's observations (default x0, x1, ...)")
     collect.add_argument("--action-names", type=_names, default=None, metavar="A,B,...", help="names of a gymnasium env's actions (default a0, a1, ...)")
-    collect.add_argument("--seed", type=int, default=0, help="seeds the episodes and actions (default: 0)")
+    seed = _default("gprl.data.collect:collect_transitions", "seed")
+    collect.add_argument("--seed", type=int, default=seed, help=f"seeds the episodes and actions (default: {seed})")
     collect.add_argument("-o", "--out", type=Path, default=None, help="CSV or Parquet file (default: <benchmark>.parquet)")
     _add_progress(collect)
     collect.set_defaults(handler=handlers.collect)
@@ -77,10 +78,11 @@ def _add_fit(commands: argparse._SubParsersAction, handlers: object) -> None:
     fit.add_argument("data", type=Path, help="transitions file (.csv or .parquet; see docs/own-data.md)")
     fit.add_argument("--world-model", default=None, help="registered world model (default: the benchmark's, mlp for unknown data)")
     fit.add_argument("--reward", choices=("known", "learned"), default=None, help="reward and terminal from the benchmark's function or learned from the data (default: known where gprl has the function)")
-    fit.add_argument("--seed", type=int, default=0, help="seeds the weights, minibatches and data split (default: 0)")
+    seed = _default("gprl.settings:experiment_settings", "seed")
+    fit.add_argument("--seed", type=int, default=seed, help=f"seeds the weights, minibatches and data split (default: {seed})")
     fit.add_argument("--max-epochs", type=int, default=None, help="training epochs (default: the model's)")
     fit.add_argument("-o", "--out", type=Path, default=None, help="model directory (default: <data>-model)")
-    fit.add_argument("--rollout-steps", type=int, default=50, help="open-loop rollout length for the error report (default: 50)")
+    fit.add_argument("--rollout-steps", type=int, default=None, help=f"open-loop rollout length for the error report (default: {_default('gprl.cli.reports:model_report', 'rollout_steps')})")
     _add_progress(fit)
     fit.set_defaults(handler=handlers.fit)
 
@@ -88,9 +90,11 @@ def _add_fit(commands: argparse._SubParsersAction, handlers: object) -> None:
 def _add_run(commands: argparse._SubParsersAction, handlers: object) -> None:
     run = commands.add_parser("run", help="collect, fit, search and evaluate: the whole GPRL pipeline")
     run.add_argument("benchmark", help=BENCHMARK_HELP)
-    run.add_argument("--scale", choices=SCALES, default="quick", help="built-in settings: smoke (seconds), quick (minutes, default) or paper")
+    scale = _default("gprl.settings:experiment_settings", "scale")
+    run.add_argument("--scale", choices=SCALES, default=scale, help=f"built-in settings: smoke (seconds), quick (minutes) or paper (default: {scale})")
     run.add_argument("--show-config", action="store_true", help="print the resolved settings as JSON and exit")
-    run.add_argument("--seed", type=int, default=0, help="seeds data, model and search (default: 0)")
+    seed = _default("gprl.settings:experiment_settings", "seed")
+    run.add_argument("--seed", type=int, default=seed, help=f"seeds data, model and search (default: {seed})")
     run.add_argument("--data", type=Path, default=None, help="use this transitions file instead of collecting")
     run.add_argument("--model", type=Path, default=None, help="use this model directory instead of fitting")
     run.add_argument("--out", type=Path, default=None, help="run directory (default: runs/<benchmark>-<scale>-seed<seed>)")
@@ -112,12 +116,12 @@ def _add_evaluate(commands: argparse._SubParsersAction, handlers: object) -> Non
     evaluate = commands.add_parser("evaluate", help="score a front.json on the real task")
     evaluate.add_argument("front", type=Path, help="a front.json (gprl-front/1)")
     evaluate.add_argument("--env", default=None, help="the task to score on (default: the front's benchmark; " + BENCHMARK_HELP + ")")
-    evaluate.add_argument("--n-start-states", type=int, default=1000, help="episodes per entry (default: 1000)")
-    evaluate.add_argument("--start-states", choices=("initial", "data"), default="initial", help="the start distribution or states from --data (default: initial)")
+    evaluate.add_argument("--n-start-states", type=int, default=None, help=f"episodes per entry (default: {_default('gprl.evaluation:evaluate', 'n_start_states')})")
+    evaluate.add_argument("--start-states", choices=("initial", "data"), default=None, help=f"the start distribution or states from --data (default: {_default('gprl.evaluation:evaluate', 'start_states')})")
     evaluate.add_argument("--data", type=Path, default=None, help="transitions for the 'data' protocol")
     evaluate.add_argument("--horizon", type=int, default=None, help="episode length T (default: the benchmark's)")
     evaluate.add_argument("--gamma", type=float, default=None, help="discount γ (default: the front's, else the benchmark's)")
-    evaluate.add_argument("--seed", type=int, default=1, help="seeds the start states; differ from the search's (default: 1)")
+    evaluate.add_argument("--seed", type=int, default=None, help=f"seeds the start states; differ from the search's (default: {_default('gprl.evaluation:evaluate', 'seed')})")
     evaluate.add_argument("-o", "--out", type=Path, default=None, help="write the scores as CSV (never over the front)")
     _add_progress(evaluate)
     evaluate.set_defaults(handler=handlers.evaluate)
@@ -126,9 +130,37 @@ def _add_evaluate(commands: argparse._SubParsersAction, handlers: object) -> Non
 def _add_bench(commands: argparse._SubParsersAction, handlers: object) -> None:
     bench = commands.add_parser("bench", help="measure fitness and model speed (JSON lines)")
     bench.add_argument("--quick", action="store_true", help="small sizes, for a smoke test")
-    bench.add_argument("--generations", type=int, default=3, help="generations timed (default: 3)")
-    bench.add_argument("--seed", type=int, default=0, help="seeds data, model and search (default: 0)")
+    bench.add_argument("--generations", type=int, default=None, help=f"generations timed (default: {_default('gprl.cli.bench:run_benchmarks', 'n_generations')})")
+    seed = _default("gprl.cli.bench:run_benchmarks", "seed")
+    bench.add_argument("--seed", type=int, default=seed, help=f"seeds data, model and search (default: {seed})")
     bench.set_defaults(handler=handlers.bench)
+
+
+def _default(function: str, parameter: str) -> object:
+    """The default of ``parameter`` in the library function the flag feeds (stated once, there).
+
+    Read from the function's source with ``ast``, so ``gprl --help`` imports no torch or pandas.
+    """
+    import ast
+    import importlib.util
+
+    module, _, name = function.partition(":")
+    source = Path(importlib.util.find_spec(module).origin).read_text(encoding="utf-8")
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.FunctionDef) and node.name == name:
+            arguments = node.args
+            positional = arguments.posonlyargs + arguments.args
+            pairs = list(zip(positional[len(positional) - len(arguments.defaults):], arguments.defaults))
+            pairs += [(a, d) for a, d in zip(arguments.kwonlyargs, arguments.kw_defaults) if d is not None]
+            for argument, default in pairs:
+                if argument.arg == parameter:
+                    return ast.literal_eval(default)
+    raise LookupError(f"{function} has no parameter {parameter!r} with a default")
+
+
+def given(arguments: argparse.Namespace, *names: str) -> dict[str, object]:
+    """The flags among ``names`` the user gave (None means not given: the library's default holds)."""
+    return {name: getattr(arguments, name) for name in names if getattr(arguments, name) is not None}
 
 
 def _add_progress(parser: argparse.ArgumentParser) -> None:
