@@ -13,13 +13,12 @@ from typing import Any
 
 from gprl.exceptions import PluginError, UnknownNameError
 
-GROUPS = ("gprl.world_models", "gprl.operators", "gprl.primitives", "gprl.baselines")
+GROUPS = ("gprl.world_models", "gprl.operators", "gprl.primitives")
 
 _KIND = {
     "gprl.world_models": "world model",
     "gprl.operators": "operator",
     "gprl.primitives": "primitive set",
-    "gprl.baselines": "baseline",
 }
 
 

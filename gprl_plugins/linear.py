@@ -21,14 +21,22 @@ import numpy as np
 import pandas as pd
 import torch
 
-from gprl.exceptions import NotFittedError
-from gprl.models.base import StepResult, checked_batch, data_spaces, set_data_spaces
-from gprl.models.mlp import absorbed_rows
-from gprl.models.serialization import read_model, save_model
-from gprl.models.training import ERROR_COLUMNS, prediction_error_record
+from gprl import NotFittedError
+from gprl.envs import make_physics
+from gprl.models import (
+    ERROR_COLUMNS,
+    StepResult,
+    absorbed_rows,
+    checked_batch,
+    data_spaces,
+    prediction_error_record,
+    read_model,
+    save_model,
+    set_data_spaces,
+)
 
 if TYPE_CHECKING:
-    from gprl.data import Transitions
+    from gprl import Transitions
 
 
 class LinearWorldModel:
@@ -76,8 +84,6 @@ class LinearWorldModel:
         return self
 
     def _build(self) -> None:
-        from gprl.envs import make_physics
-
         self.physics_ = make_physics(self.benchmark, **self.env_kwargs)
         self._coefficients = torch.as_tensor(self.coefficients_, dtype=torch.float32, device=self.device)
         self._action_low = torch.tensor(self.action_low, dtype=torch.float32, device=self.device)

@@ -7,6 +7,7 @@
   a benchmark id or alias (tables keyed by id and a benchmark chosen by name are fine).
 * Module-level imports between gprl modules form no cycle.
 * ``import gprl`` loads neither pandas nor gymnasium (the public API is lazy).
+* The example plugins (``gprl_plugins``) import only gprl's public packages.
 """
 
 from __future__ import annotations
@@ -136,3 +137,32 @@ def test_the_command_line_restates_the_settings_scales():
     from gprl.settings import SCALES
 
     assert cli_scales == SCALES
+
+
+PUBLIC_PACKAGES = ("gprl", "gprl.models", "gprl.gp", "gprl.envs")
+
+
+def private_gprl_imports(source: str) -> list[str]:
+    """Modules of gprl that ``source`` imports from, other than the public packages."""
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            modules = [node.module]
+        elif isinstance(node, ast.Import):
+            modules = [alias.name for alias in node.names]
+        else:
+            continue
+        found += [m for m in modules if top_level(m) == "gprl" and m not in PUBLIC_PACKAGES]
+    return sorted(found)
+
+
+def test_a_private_import_is_found():
+    assert private_gprl_imports("from gprl.models.base import StepResult\nimport gprl.gp.roles") == [
+        "gprl.gp.roles", "gprl.models.base"]
+    assert private_gprl_imports("from gprl.models import StepResult\nimport gprl") == []
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "gprl_plugins").glob("*.py")), ids=lambda path: path.name)
+def test_example_plugins_import_only_the_public_api(path):
+    private = private_gprl_imports(path.read_text(encoding="utf-8"))
+    assert not private, f"{path.name} imports {private}; export what a plugin needs from a package's __init__"

@@ -30,21 +30,38 @@ from gprl.gp.operators import (
 from gprl.gp.hall_of_fame import HallOfFameEntry, ParetoHallOfFame
 from gprl.gp.primitive import Constant, Primitive
 from gprl.gp.primitive_set import PolicyPrimitiveSet, default_primitive_set
+from gprl.gp.roles import (
+    ROLES,
+    CancellationOperator,
+    CrossoverOperator,
+    Initializer,
+    MutationOperator,
+    ReproductionOperator,
+    SelectionOperator,
+    operator_problem,
+)
 
 __all__ = [
+    "ROLES",
+    "CancellationOperator",
     "ComplexityWeights",
     "Constant",
+    "CrossoverOperator",
     "GaussianConstantMutation",
     "GrowInitializer",
     "NewRandom",
     "Operator",
     "HallOfFameEntry",
+    "Initializer",
+    "MutationOperator",
     "ParetoHallOfFame",
     "PolicyFitness",
     "PolicyIndividual",
     "PolicyPrimitiveSet",
     "Primitive",
     "Reproduction",
+    "ReproductionOperator",
+    "SelectionOperator",
     "SubtreeCrossover",
     "TournamentSelection",
     "TreeLimits",
@@ -52,6 +69,7 @@ __all__ = [
     "default_primitive_set",
     "grow_tree",
     "individual_complexity",
+    "operator_problem",
     "tree_complexity",
     "tree_from_prefix_string",
     "tree_to_text",

@@ -14,25 +14,41 @@ from pathlib import Path
 from typing import Any
 
 from gprl import plugins
-from gprl.models.base import StepResult, WorldModel, check_world_model_class
-from gprl.models.mlp import MLPWorldModel
+from gprl.models.base import (
+    StepResult,
+    WorldModel,
+    check_world_model_class,
+    checked_batch,
+    data_spaces,
+    set_data_spaces,
+)
+from gprl.models.mlp import MLPWorldModel, absorbed_rows
 from gprl.models.recurrent import RecurrentWorldModel
-from gprl.models.serialization import read_metadata
+from gprl.models.serialization import read_metadata, read_model, save_model
+from gprl.models.training import ERROR_COLUMNS, prediction_error_record
 from gprl.models.true_dynamics import TrueDynamicsModel, open_loop_errors, summarise_open_loop_errors
 
 GROUP = "gprl.world_models"
 
 __all__ = [
+    "ERROR_COLUMNS",
     "MLPWorldModel",
     "RecurrentWorldModel",
     "StepResult",
     "TrueDynamicsModel",
     "WorldModel",
+    "absorbed_rows",
     "available",
+    "checked_batch",
+    "data_spaces",
     "load_model",
     "make",
     "model_class",
     "open_loop_errors",
+    "prediction_error_record",
+    "read_model",
+    "save_model",
+    "set_data_spaces",
     "summarise_open_loop_errors",
 ]
 

@@ -52,10 +52,10 @@ def test_history_data_give_windows(tiny_transitions: Transitions) -> None:
 
 def test_the_search_and_the_evaluation_draw_through_the_same_sampler() -> None:
     import gprl.evaluation
-    import gprl.search.estimator
+    import gprl.search.loop
 
     assert gprl.evaluation.sample_start_states is sample_start_states
-    assert gprl.search.estimator.sample_start_states is sample_start_states
+    assert gprl.search.loop.sample_start_states is sample_start_states
 
 
 def test_the_search_and_the_evaluation_draw_the_same_states_from_the_same_generator() -> None:

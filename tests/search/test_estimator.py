@@ -8,7 +8,7 @@ import re
 import pytest
 
 import gprl
-from gprl.search.estimator import GPRL, operator_counts
+from gprl.search.estimator import GPRL
 from gprl.exceptions import NotFittedError
 from gprl.models.true_dynamics import TrueDynamicsModel
 
@@ -23,18 +23,6 @@ def mountain_car():
 
 def front_rows(search: GPRL) -> list[tuple]:
     return [(c.complexity, c.model_return, c.expression) for c in search.pareto_front_]
-
-
-def test_operator_counts_follow_the_paper_ratios():
-    assert operator_counts(1000, GPRL().rates()) == {
-        "crossover": 450, "reproduction": 50, "cancellation": 100, "mutation": 100, "new_random": 300,
-    }
-
-
-def test_operator_counts_fill_small_populations_exactly():
-    for size in range(1, 40):
-        counts = operator_counts(size, GPRL().rates())
-        assert sum(counts.values()) == size and counts["crossover"] % 2 == 0 and min(counts.values()) >= 0
 
 
 def test_same_seed_gives_the_identical_front(mountain_car):

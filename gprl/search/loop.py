@@ -1,0 +1,353 @@
+"""The generation loop of one search: its mutable state, the generations, checkpoints and the front.
+
+Each generation builds a new population from the last one in the paper's order and ratios
+(Hein, Udluft & Runkler 2018): subtree crossover of tournament winners (0.45),
+reproduction (0.05), automatic cancellation (0.1), Gaussian terminal mutation as local
+search (0.1) and new random individuals (0.3). Every new policy is scored by its model
+return; the whole population is rolled out at once. A Pareto hall of fame keeps the best
+policy of every complexity level. The operators are called only through their roles'
+protocols (:mod:`gprl.gp.roles`), so any plugged-in operator gets exactly the same calls.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import pandas as pd
+
+from gprl.atomic import write_json_atomically
+from gprl.data.start_states import sample_start_states
+from gprl.front import FrontEntry, ParetoFront
+from gprl.gp.cache_key import SimplifiedKey
+from gprl.gp.complexity import ComplexityWeights, TreeLimits, individual_complexity
+from gprl.gp.hall_of_fame import ParetoHallOfFame
+from gprl.gp.individual import PolicyIndividual, fitness_value, tree_from_prefix_string
+from gprl.gp.operators import NewRandom
+from gprl.policy import Normalization, Policy
+from gprl.search.checkpoint import CHECKPOINT_FORMAT, generator_state, restore_generator
+from gprl.search.fitness import ModelReturn
+from gprl.search.inputs import policy_inputs, policy_variables
+from gprl.search.operator_set import ConstructorArguments, build_operators
+from gprl.search.problem import benchmark_of, physics_for, primitive_set_for, return_settings
+from gprl.search.records import GenerationRecord, histories, record_from_state, record_state
+
+if TYPE_CHECKING:
+    from gprl.search.estimator import GPRL
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["SearchRun", "normalization_for", "operator_counts"]
+
+
+def operator_counts(population_size: int, rates: Mapping[str, float]) -> dict[str, int]:
+    """How many individuals each operator makes; crossover gets an even count, new random the rest."""
+    crossover = 2 * round(rates["crossover_rate"] * population_size / 2)
+    counts = {
+        "crossover": crossover,
+        "reproduction": round(rates["reproduction_rate"] * population_size),
+        "cancellation": round(rates["cancellation_rate"] * population_size),
+        "mutation": round(rates["mutation_rate"] * population_size),
+    }
+    while sum(counts.values()) > population_size:  # rounding overshoot on tiny populations
+        largest = max(counts, key=counts.get)
+        counts[largest] -= 2 if largest == "crossover" else 1
+    counts["new_random"] = population_size - sum(counts.values())
+    return counts
+
+
+class SearchRun:
+    """The mutable state of one search; ``GPRL`` itself only holds parameters."""
+
+    def __init__(self, search: GPRL, model: Any, transitions: Any, physics: Any) -> None:
+        self.search = search
+        self.model = model
+        self.transitions = transitions
+        self.benchmark = benchmark_of(transitions)
+        self.physics = physics if physics is not None else physics_for(self.benchmark, transitions)
+        self.history = int(getattr(model, "history", 0) or 0)
+        self.n_actions = len(model.action_names)
+        self.variables = policy_variables(model.state_names, self.history)
+        self.primitive_set = primitive_set_for(search.primitives, self.variables)
+        weights = ComplexityWeights.for_primitive_set(self.primitive_set)
+        self.weights = weights.updated(search.complexity_weights) if search.complexity_weights else weights
+        self.limits = TreeLimits(search.max_depth, search.max_nodes, search.max_complexity)
+        self.horizon, self.gamma, self.per_step = return_settings(search, self.benchmark, self.physics, self.history)
+        self.rng = np.random.default_rng(search.seed)
+        start_rng = np.random.default_rng(self.rng.integers(2**63))
+        self.start_states = sample_start_states(
+            search.start_states,
+            physics=self.physics,
+            transitions=transitions,
+            n=search.n_start_states,
+            rng=start_rng,
+            history=self.history,
+        )
+        normalize = search.normalize_inputs if search.normalize_inputs is not None else self.history > 0
+        self.normalization = (transitions.state_mean(), transitions.state_std()) if normalize else None
+        self.fitness = ModelReturn(
+            model,
+            self.start_states,
+            primitive_set=self.primitive_set,
+            horizon=self.horizon,
+            gamma=self.gamma,
+            per_step=self.per_step,
+            normalization=self.normalization,
+            input_names=self.variables,
+            cache=True,
+            cache_key=SimplifiedKey(self.primitive_set),
+        )
+        self.operators = build_operators(search.operators, self._constructor_arguments())
+        self.new_random = NewRandom(self.operators.init)
+        self.hall_of_fame = ParetoHallOfFame(self.weights, primitive_set=self.primitive_set)
+        self.population: list[PolicyIndividual] = []
+        self.generation = 0
+        self.records: list[GenerationRecord] = []
+        self.best_so_far = -math.inf
+        self.stagnant = 0
+        self.seconds_elapsed = 0.0
+        self._counted = (0, 0)  # evaluations and cache hits already attributed to a generation
+
+    # ------------------------------------------------------------------ set-up
+    def _constructor_arguments(self) -> ConstructorArguments:
+        """What every class of each role is built with (documented on the role's protocol)."""
+        search = self.search
+        return {
+            "init": (
+                (search.min_depth, search.max_depth, search.max_nodes, search.max_complexity),
+                {"complexity_weights": self.weights},
+            ),
+            "selection": ((search.tournament_size,), {}),
+            "crossover": ((self.limits,), {"complexity_weights": self.weights}),
+            "reproduction": ((), {}),
+            "cancellation": (
+                (self.primitive_set, self._check_inputs()),
+                {"complexity_weights": self.weights, "limits": self.limits},
+            ),
+            "mutation": ((search.n_mutation_copies,), {}),
+        }
+
+    def _check_inputs(self) -> np.ndarray:
+        """Inputs that auto-cancellation must keep the actions unchanged on: start and data states."""
+        data_rows = np.random.default_rng(0).choice(len(self.transitions), size=min(500, len(self.transitions)), replace=False)
+        pool = self.transitions.history_windows(self.history) if self.history else self.transitions.states
+        observations = np.concatenate([self.start_states[:500], pool[data_rows]])
+        return policy_inputs(observations, self.normalization)
+
+    def initialise(self) -> None:
+        """Draw and score the first population (generation 0)."""
+        started = time.perf_counter()
+        self.population = [self.new_random(self.primitive_set, self.rng, self.n_actions) for _ in range(self.search.population_size)]
+        self._evaluate(self.population)
+        self._finish_generation(started)
+
+    # ------------------------------------------------------------------ the loop
+    def evolve(self) -> None:
+        """Run generations until ``n_generations``, a stopping rule or a callback ends the run."""
+        search = self.search
+        bar = _progress_bar(search.progress, search.n_generations, self.generation)
+        wall_started = time.perf_counter() - self.seconds_elapsed
+        try:
+            while self.generation < search.n_generations:
+                if search.max_seconds is not None and time.perf_counter() - wall_started >= search.max_seconds:
+                    logger.info("stopping: wall time %.0f s reached", search.max_seconds)
+                    break
+                if search.stagnation_generations is not None and self.stagnant >= search.stagnation_generations:
+                    logger.info("stopping: no improvement for %d generations", self.stagnant)
+                    break
+                started = time.perf_counter()
+                self.population = self._next_population()
+                self.generation += 1
+                record = self._finish_generation(started)
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix(
+                        best=f"{record.best_fitness:.4g}",
+                        front=record.front_size,
+                        evals_per_s=f"{record.n_evaluations / max(record.seconds, 1e-9):.0f}",
+                    )
+                if self._checkpoint_due():
+                    self.save_checkpoint(time.perf_counter() - wall_started)
+                if any(callback(record) for callback in search.callbacks):
+                    logger.info("stopping: a callback asked to")
+                    break
+        finally:
+            if bar is not None:
+                bar.close()
+        if search.checkpoint_path is not None:
+            self.save_checkpoint(time.perf_counter() - wall_started)
+
+    def _next_population(self) -> list[PolicyIndividual]:
+        """One generation in the paper's order: crossover, reproduction, cancellation, mutation, new."""
+        counts = operator_counts(self.search.population_size, self.search.rates())
+        operators, rng = self.operators, self.rng
+        select = operators.selection
+        offspring: list[PolicyIndividual] = []
+        parents = select(self.population, counts["crossover"], rng)
+        for first, second in zip(parents[0::2], parents[1::2]):
+            offspring.extend(operators.crossover(first, second, rng))
+        offspring.extend(operators.reproduction(winner, rng) for winner in select(self.population, counts["reproduction"], rng))
+        offspring.extend(operators.cancellation(winner, rng) for winner in select(self.population, counts["cancellation"], rng))
+        originals = select(self.population, counts["mutation"], rng)
+        proposals = [operators.mutation(original, rng) for original in originals]
+        fresh = [self.new_random(self.primitive_set, rng, self.n_actions) for _ in range(counts["new_random"])]
+        # One batched evaluation for everything new, mutation proposals included.
+        self._evaluate(offspring + [copy for copies in proposals for copy in copies] + fresh)
+        improved = [
+            operators.mutation.select_improvement(original, copies).copy() for original, copies in zip(originals, proposals)
+        ]
+        return offspring + improved + fresh
+
+    def _evaluate(self, individuals: Sequence[PolicyIndividual]) -> None:
+        pending = [individual for individual in individuals if not individual.fitness.valid]
+        self._n_evaluated = len(pending)
+        if not pending:
+            return
+        values = self.fitness(pending)
+        for individual, value in zip(pending, values):
+            individual.fitness.values = (float(value),)
+        complexities = [individual_complexity(individual, self.weights) for individual in pending]
+        self.hall_of_fame.update(pending, complexities)
+
+    def _finish_generation(self, started: float) -> GenerationRecord:
+        stats = self.fitness.stats
+        fitnesses = np.array([fitness_value(individual) for individual in self.population])
+        valid = fitnesses[fitnesses > self.fitness.invalid_fitness]
+        entries = self.hall_of_fame.entries()
+        best_complexity, best_fitness = max(((c, f) for c, f, _ in entries), key=lambda item: (item[1], -item[0]))
+        record = GenerationRecord(
+            generation=self.generation,
+            best_fitness=best_fitness,
+            best_complexity=best_complexity,
+            mean_fitness=float(valid.mean()) if len(valid) else float("nan"),
+            median_fitness=float(np.median(valid)) if len(valid) else float("nan"),
+            n_invalid=int(len(fitnesses) - len(valid)),
+            front_size=len(self.hall_of_fame.front()),
+            n_evaluations=stats.n_evaluations - self._counted[0],
+            n_cache_hits=stats.n_cache_hits - self._counted[1],
+            seconds=time.perf_counter() - started,
+            best_per_complexity={c: f for c, f, _ in entries},
+        )
+        if best_fitness > self.best_so_far:
+            self.best_so_far, self.stagnant = best_fitness, 0
+        else:
+            self.stagnant += 1
+        self.records.append(record)
+        self._counted = (stats.n_evaluations, stats.n_cache_hits)
+        if self.search.verbose:
+            logger.info(
+                "generation %d: best %.5g (complexity %s), front %d, %d evaluations, %.2f s",
+                record.generation, record.best_fitness, record.best_complexity,
+                record.front_size, record.n_evaluations, record.seconds,
+            )
+        return record
+
+    # ------------------------------------------------------------------ checkpoints
+    def _checkpoint_due(self) -> bool:
+        return self.search.checkpoint_path is not None and self.generation % self.search.checkpoint_every == 0
+
+    def save_checkpoint(self, seconds_elapsed: float) -> None:
+        """Write everything a resumed run needs to continue as if never stopped."""
+        state = {
+            "format": CHECKPOINT_FORMAT,
+            "generation": self.generation,
+            "rng": generator_state(self.rng),
+            "population": [
+                {"trees": [str(tree) for tree in individual], "fitness": fitness_value(individual)}
+                for individual in self.population
+            ],
+            "hall_of_fame": self.hall_of_fame.state(),
+            "fitness_cache": self.fitness.cache.state_dict(),
+            "fitness_stats": self.fitness.stats.as_dict(),
+            "records": [record_state(record) for record in self.records],
+            "best_so_far": self.best_so_far,
+            "stagnant": self.stagnant,
+            "seconds_elapsed": seconds_elapsed,
+        }
+        write_json_atomically(self.search.checkpoint_path, state)
+
+    def restore(self, state: Mapping[str, Any]) -> None:
+        """Continue from a state written by :meth:`save_checkpoint` (instead of :meth:`initialise`)."""
+        self.generation = int(state["generation"])
+        self.rng = restore_generator(state["rng"])
+        self.population = []
+        for item in state["population"]:
+            individual = PolicyIndividual(tree_from_prefix_string(text, self.primitive_set) for text in item["trees"])
+            individual.fitness.values = (float(item["fitness"]),)
+            self.population.append(individual)
+        self.hall_of_fame = ParetoHallOfFame.from_state(state["hall_of_fame"], self.primitive_set)
+        self.fitness.cache.load_state_dict(state["fitness_cache"])
+        for name, value in state["fitness_stats"].items():
+            if hasattr(self.fitness.stats, name) and not isinstance(getattr(type(self.fitness.stats), name, None), property):
+                setattr(self.fitness.stats, name, type(getattr(self.fitness.stats, name))(value))
+        self.records = [record_from_state(item) for item in state["records"]]
+        self.best_so_far = float(state["best_so_far"])
+        self.stagnant = int(state["stagnant"])
+        self.seconds_elapsed = float(state["seconds_elapsed"])
+        self._counted = (self.fitness.stats.n_evaluations, self.fitness.stats.n_cache_hits)
+
+    # ------------------------------------------------------------------ results
+    def histories(self) -> tuple[pd.DataFrame, pd.DataFrame]:
+        """One row per generation, and the best fitness per complexity per generation."""
+        return histories(self.records)
+
+    def pareto_front(self) -> ParetoFront:
+        """The hall of fame's front as deployable policies, with what scoring them meant."""
+        normalization = normalization_for(self.model.state_names, self.normalization)
+        policy_options = {
+            "action_low": tuple(self.model.action_low),
+            "action_high": tuple(self.model.action_high),
+            "normalization": normalization,
+            "history": self.history,
+            "action_names": tuple(self.model.action_names),
+        }
+        entries = [
+            FrontEntry(entry.complexity, entry.model_return,
+                       Policy.from_tree(list(entry.trees), self.primitive_set, **policy_options), entry.trees)
+            for entry in self.hall_of_fame.front()
+        ]
+        return ParetoFront(
+            tuple(entries),
+            benchmark=getattr(self.transitions, "benchmark", None),
+            variables=tuple(self.model.state_names),
+            actions=tuple(self.model.action_names),
+            action_low=tuple(self.model.action_low),
+            action_high=tuple(self.model.action_high),
+            history=self.history,
+            normalization=None if normalization is None else Normalization.from_dict(normalization),
+            division_epsilon=self.primitive_set.division_epsilon,
+            complexity_weights=self.weights.to_front_format(),
+            fitness_info={
+                "source": "model",
+                "horizon": self.horizon,
+                "gamma": self.gamma,
+                "start_states": self.search.start_states,
+                "n_start_states": self.search.n_start_states,
+                "per_step": self.per_step,
+            },
+        )
+
+
+def normalization_for(
+    variables: Sequence[str], normalization: tuple[np.ndarray, np.ndarray] | None
+) -> dict[str, dict[str, float]] | None:
+    """``(mean, std)`` arrays as ``{"mean": {name: x}, "std": {...}}`` (the front format's)."""
+    if normalization is None:
+        return None
+    mean, std = normalization
+    return {
+        "mean": {name: float(value) for name, value in zip(variables, mean)},
+        "std": {name: float(value) for name, value in zip(variables, std)},
+    }
+
+
+def _progress_bar(enabled: bool, total: int, initial: int) -> Any:
+    if not enabled:
+        return None
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, initial=initial, desc="generations", unit="gen", dynamic_ncols=True)
