@@ -9,7 +9,8 @@ successor (the paper's setting), or from a second, learned net.
 The nets are trained together (one stacked autograd module) with early stopping per
 variable on a validation set, and evaluated by a fused feature-major kernel
 (:mod:`gprl.models.fused`) because policy search steps the model ~10^5 times per
-generation on up to a million rows.
+generation on up to a million rows. Saving and loading live in
+:mod:`gprl.models.mlp_persistence`.
 """
 
 from __future__ import annotations
@@ -26,9 +27,9 @@ import torch
 import torch.nn.functional as F
 
 from gprl.exceptions import NotFittedError, UnknownNameError
-from gprl.models.base import StepResult, checked_batch, data_spaces, set_data_spaces
+from gprl.models.base import StepResult, checked_batch, set_data_spaces
 from gprl.models.fused import BACKENDS, FusedMLPKernel, StackedMLPs
-from gprl.models.serialization import read_model, save_model
+from gprl.models.mlp_persistence import load_mlp_model, save_mlp_model
 from gprl.models.training import (
     ERROR_COLUMNS,
     TrainingSettings,
@@ -356,53 +357,12 @@ class MLPWorldModel:
     def save(self, directory: str | Path) -> Path:
         """Write ``weights.pt`` (tensors only) and ``model.json`` into ``directory``."""
         self._check_fitted("save")
-        tensors = _stack_tensors("dynamics", self.dynamics_)
-        statistics = {
-            "input_mean": self.input_mean_, "input_std": self.input_std_,
-            "delta_mean": self.delta_mean_, "delta_std": self.delta_std_,
-        }
-        if self.reward == "learned":
-            tensors.update(_stack_tensors("outcome", self.outcome_))
-            statistics.update({
-                "outcome_input_mean": self.outcome_input_mean_, "outcome_input_std": self.outcome_input_std_,
-                "outcome_mean": self.outcome_mean_, "outcome_std": self.outcome_std_,
-            })
-        tensors.update({name: torch.as_tensor(value, dtype=torch.float64) for name, value in statistics.items()})
-        metadata = {
-            "parameters": self.get_params(),
-            **data_spaces(self),
-            "generalisation_errors": self.generalisation_errors_,
-        }
-        return save_model(directory, self.registry_name, metadata, tensors)
+        return save_mlp_model(self, directory)
 
     @classmethod
     def load(cls, directory: str | Path, *, device: str | torch.device = "cpu") -> MLPWorldModel:
         """Rebuild a model written by :meth:`save` (weights-only ``torch.load``)."""
-        metadata, tensors = read_model(directory, cls.registry_name)
-        parameters = {**metadata["parameters"], "device": device}
-        parameters["hidden_sizes"] = tuple(parameters["hidden_sizes"])
-        model = cls(**parameters)
-        set_data_spaces(model, metadata)
-        n_states, n_actions = len(model.state_names), len(model.action_names)
-        model.dynamics_ = _load_stack(
-            "dynamics", tensors, n_states + n_actions, n_states, model.hidden_sizes, model.device
-        )
-        for name in ("input_mean", "input_std", "delta_mean", "delta_std"):
-            setattr(model, f"{name}_", tensors[name].numpy())
-        model.physics_ = None
-        if model.reward == "learned":
-            model.outcome_ = _load_stack("outcome", tensors, n_states, 2, model.hidden_sizes, model.device)
-            for name in ("outcome_input_mean", "outcome_input_std", "outcome_mean", "outcome_std"):
-                setattr(model, f"{name}_", tensors[name].numpy())
-        else:
-            from gprl.envs import make_physics
-
-            model.physics_ = make_physics(model.benchmark, **model.env_kwargs)
-        model.generalisation_errors_ = pd.DataFrame.from_records(
-            metadata.get("generalisation_errors", []), columns=ERROR_COLUMNS
-        )
-        model._build_kernels()
-        return model
+        return load_mlp_model(cls, directory, device=device)
 
     def get_params(self) -> dict[str, Any]:
         """The constructor parameters (JSON-ready; ``device`` is chosen again on load)."""
@@ -450,33 +410,3 @@ def _outcome_arrays(transitions: Transitions) -> tuple[np.ndarray, np.ndarray]:
     inputs = transitions.next_states
     targets = np.stack([transitions.rewards, transitions.terminals.astype(np.float64)], axis=1)
     return inputs, targets
-
-
-def _stack_tensors(prefix: str, stack: StackedMLPs) -> dict[str, torch.Tensor]:
-    tensors = {}
-    for index, (weight, bias) in enumerate(zip(stack.weights, stack.biases)):
-        tensors[f"{prefix}.weight.{index}"] = weight.detach()
-        tensors[f"{prefix}.bias.{index}"] = bias.detach()
-    return tensors
-
-
-def _load_stack(
-    prefix: str,
-    tensors: dict[str, torch.Tensor],
-    n_inputs: int,
-    n_nets: int,
-    hidden_sizes: Sequence[int],
-    device: torch.device,
-) -> StackedMLPs:
-    stack = StackedMLPs(n_inputs, n_nets, hidden_sizes, device=device)
-    with torch.no_grad():
-        for index, (weight, bias) in enumerate(zip(stack.weights, stack.biases)):
-            stored_weight = tensors[f"{prefix}.weight.{index}"]
-            if stored_weight.shape != weight.shape:
-                raise ValueError(
-                    f"saved {prefix} layer {index} has shape {tuple(stored_weight.shape)}, expected "
-                    f"{tuple(weight.shape)} from the saved hidden_sizes {tuple(hidden_sizes)}."
-                )
-            weight.copy_(stored_weight)
-            bias.copy_(tensors[f"{prefix}.bias.{index}"])
-    return stack

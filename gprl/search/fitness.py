@@ -4,12 +4,11 @@ The fitness of a policy is the mean, over a fixed set of start states, of its di
 return ``sum_k gamma**k r_k`` over ``horizon`` steps in a world model. Every individual sees
 the same start states, so fitnesses are comparable within and across generations.
 
-Speed comes from batching everything: all individuals times all start states advance in
-one world-model call per time step, and all trees are interpreted together by
-:mod:`gprl.search.interpreter`. Rollouts that reach an absorbing state stop costing work: their
-state is frozen, so the reward they just received repeats for the rest of the horizon and
-is added in one go (``compact=True``). A fitness cache keyed by the simplified expression
-skips individuals seen before.
+Speed comes from batching everything: a whole group of individuals advances from all
+start states in one world-model call per time step (:mod:`gprl.search.rollout`), and a
+fitness cache keyed by the simplified expression skips individuals seen before. This module
+is the fitness function's face: it checks its inputs, answers from the cache, hands the
+rest to :class:`~gprl.search.rollout.PopulationRollout` and averages the returns.
 
 Policies that produce NaN or infinity (in an action, or through the model's response)
 get ``invalid_fitness``, a large negative but *finite* number, so that selection and
@@ -29,7 +28,9 @@ import torch
 
 from gprl.gp.cache_key import SimplifiedKey
 from gprl.search.cache import FitnessCache
-from gprl.search.interpreter import CompiledPopulation, PrimitiveSetLike, compile_population
+from gprl.search.inputs import InputColumns
+from gprl.search.interpreter import PrimitiveSetLike
+from gprl.search.rollout import PopulationRollout
 
 logger = logging.getLogger(__name__)
 
@@ -64,14 +65,6 @@ class FitnessStats:
     def as_dict(self) -> dict[str, float]:
         """Counters as a flat dict (for logs and JSON lines)."""
         return {**asdict(self), "seconds_bookkeeping": self.seconds_bookkeeping}
-
-
-class _PolicyInputs:
-    """The primitive set seen through the world model's input names (column order)."""
-
-    def __init__(self, primitive_set: PrimitiveSetLike, input_names: Sequence[str]) -> None:
-        self.variable_names = tuple(input_names)
-        self.primitives = primitive_set.primitives
 
 
 def _as_tree_list(individual: Any) -> list[Any]:
@@ -163,18 +156,14 @@ class ModelReturn:
         self.start_states = self._check_start_states(start_states)
         self._split_absorbed_starts(skip_absorbed_starts)
         names = tuple(primitive_set.variable_names) if input_names is None else tuple(input_names)
-        self._policy_inputs = _PolicyInputs(primitive_set, names)
-        self._input_columns = self._columns_of(names)
-        self._normalization = self._check_normalization(normalization)
-        self._inputs_are_states = self._normalization is None and self._input_columns.tolist() == list(
-            range(len(self.state_names) * max(self.history, 1))
+        inputs = InputColumns(
+            primitive_set, names, state_names=self.state_names, history=self.history,
+            normalization=normalization, dtype=dtype, device=self.device,
         )
-        self._action_low = torch.as_tensor(model.action_low, dtype=dtype, device=self.device)
-        self._action_high = torch.as_tensor(model.action_high, dtype=dtype, device=self.device)
-        discounts = self.gamma ** np.arange(horizon, dtype=np.float64)
-        self._discounts = discounts.tolist()
-        # tail[t]: discount mass of the steps after t, earned by a frozen rollout's repeated reward.
-        self._tails = (np.cumsum(discounts[::-1])[::-1] - discounts).tolist()
+        self._rollouts = PopulationRollout(
+            model, self.live_start_states, inputs, horizon=horizon, gamma=self.gamma,
+            chunk_rows=self.chunk_rows, compact=compact, dtype=dtype, device=self.device, stats=self.stats,
+        )
 
     # ----------------------------------------------------------------- validation
     def _check_start_states(self, start_states: np.ndarray | torch.Tensor) -> torch.Tensor:
@@ -207,47 +196,6 @@ class ModelReturn:
             self._absorbed_return = float(rewards.sum()) * discount_sum
         self.n_absorbed_starts = int(absorbed.sum())
         self.live_start_states = self.start_states[torch.as_tensor(~absorbed, device=self.device)]
-
-    def _columns_of(self, names: Sequence[str]) -> torch.Tensor:
-        """Flat index into a state (``var``) or window (``lag * n_states + var``) per input name."""
-        n_states = len(self.state_names)
-        lags = max(self.history, 1)
-        columns = []
-        for name in names:
-            if name in self.state_names:
-                columns.append(self.state_names.index(name))
-                continue
-            base, _, lag = name.rpartition("_")
-            if base in self.state_names and lag.isdigit() and int(lag) < lags:
-                columns.append(int(lag) * n_states + self.state_names.index(base))
-                continue
-            raise ValueError(
-                f"policy input {name!r} is not a model state ({', '.join(self.state_names)})"
-                + (f" nor '<state>_<lag>' with lag < {lags}" if self.history else "")
-                + "; rename the primitive set's variables or pass input_names."
-            )
-        return torch.as_tensor(columns, dtype=torch.long, device=self.device)
-
-    def _check_normalization(self, normalization: Any) -> tuple[torch.Tensor, torch.Tensor] | None:
-        if normalization is None:
-            return None
-        try:
-            mean, std = (np.asarray(part, dtype=np.float64).reshape(-1) for part in normalization)
-        except (TypeError, ValueError):
-            raise ValueError(
-                f"normalization must be a (mean, std) pair of arrays, got {type(normalization).__name__}."
-            ) from None
-        n_states = len(self.state_names)
-        if mean.shape != (n_states,) or std.shape != (n_states,) or not (std > 0).all():
-            raise ValueError(
-                f"normalization needs one mean and one positive std per state variable ({n_states}), "
-                f"got mean shape {mean.shape} and std {std.tolist()}."
-            )
-        variables = (self._input_columns % n_states).cpu().numpy()
-        return (
-            torch.as_tensor(mean[variables], dtype=self.dtype, device=self.device),
-            torch.as_tensor(std[variables], dtype=self.dtype, device=self.device),
-        )
 
     # ----------------------------------------------------------------- public API
     @property
@@ -308,198 +256,23 @@ class ModelReturn:
             self.stats.n_evaluations += len(policies)
             return np.full(len(policies), self._mean_return(np.zeros(len(policies))))
         group = max(1, self.max_rollout_rows // n_live)
-        returns = [self._rollout(policies[start : start + group]) for start in range(0, len(policies), group)]
+        returns = [self._score(policies[start : start + group]) for start in range(0, len(policies), group)]
         return np.concatenate(returns)
+
+    def _score(self, policies: list[list[Any]]) -> np.ndarray:
+        """Fitness of one rollout group; ``invalid_fitness`` where a rollout went non-finite."""
+        live_sums, invalid = self._rollouts.run(policies)
+        fitness = self._mean_return(live_sums)
+        bad_policies = invalid | ~np.isfinite(fitness)
+        fitness[bad_policies] = self.invalid_fitness
+        self.stats.n_nonfinite += int(bad_policies.sum())
+        self.stats.n_evaluations += len(policies)
+        return fitness
 
     def _mean_return(self, live_sums: np.ndarray) -> np.ndarray:
         """Fitness from the summed returns of the live start states of each policy."""
         mean = (live_sums + self._absorbed_return) / len(self.start_states)
         return mean / self.horizon if self.per_step else mean
-
-    # ----------------------------------------------------------------- rollout
-    def _compile(self, policies: list[list[Any]]) -> CompiledPopulation:
-        started = time.perf_counter()
-        trees = [tree for trees in policies for tree in trees]
-        population = compile_population(
-            trees,
-            self._policy_inputs,
-            input_index=np.repeat(np.arange(len(policies)), self.n_actions),
-            dtype=self.dtype,
-            device=self.device,
-        )
-        self.stats.seconds_compile += time.perf_counter() - started
-        return population
-
-    def _inputs(self, states: torch.Tensor) -> torch.Tensor:
-        """Policy inputs ``(individuals, rows, n_inputs)`` from states or windows."""
-        flat = states.reshape(states.shape[0], states.shape[1], -1)
-        if self._inputs_are_states:
-            return flat
-        inputs = flat.index_select(2, self._input_columns)
-        if self._normalization is not None:
-            mean, std = self._normalization
-            inputs = (inputs - mean) / std
-        return inputs
-
-    def _step(self, states: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """``model.step`` in chunks of ``chunk_rows``; rewards ``(n,)``, terminals bool ``(n,)``."""
-        started = time.perf_counter()
-        parts = []
-        for start in range(0, len(states), self.chunk_rows):
-            result = self.model.step(states[start : start + self.chunk_rows], actions[start : start + self.chunk_rows])
-            parts.append(result)
-            self.stats.n_model_calls += 1
-        if len(parts) == 1:
-            next_states, rewards, terminals = parts[0]
-        else:
-            next_states = torch.cat([part[0] for part in parts])
-            rewards = torch.cat([part[1].reshape(-1) for part in parts])
-            terminals = torch.cat([part[2].reshape(-1) for part in parts])
-        self.stats.seconds_model += time.perf_counter() - started
-        self.stats.n_rows_stepped += len(states)
-        return (
-            next_states.to(self.dtype).reshape(states.shape),
-            rewards.reshape(-1).to(torch.float64),
-            terminals.reshape(-1).to(torch.bool),
-        )
-
-    @torch.no_grad()  # not inference_mode: tensors a model allocates here must stay usable outside
-    def _rollout(self, policies: list[list[Any]]) -> np.ndarray:
-        """Fitness of each policy; the whole group advances together.
-
-        The live rollouts form a dense block (policies x start states) that shrinks as
-        start states and policies finish; inside it only rows not yet absorbed are stepped.
-        """
-        n_policies, n_start = len(policies), len(self.live_start_states)
-        block = _Block.start(self.live_start_states, n_policies)
-        population = self._compile(policies)
-        rollout = _RolloutState(
-            returns=torch.zeros(n_policies * n_start, dtype=torch.float64, device=self.device),
-            invalid=torch.zeros(n_policies, dtype=torch.bool, device=self.device),
-            done=None if self.compact else torch.zeros(n_policies * n_start, dtype=torch.bool, device=self.device),
-        )
-        for step in range(self.horizon):
-            self._advance(block, population, step, rollout)
-            if not block.compact(n_start):
-                break
-            if block.kept_policies is not None:  # cheap: no tree is parsed again
-                started = time.perf_counter()
-                population = population.subset(block.kept_policies.cpu().numpy())
-                self.stats.seconds_compile += time.perf_counter() - started
-
-        fitness = self._mean_return(rollout.returns.view(n_policies, n_start).sum(1).cpu().numpy())
-        bad_policies = rollout.invalid.cpu().numpy() | ~np.isfinite(fitness)
-        fitness[bad_policies] = self.invalid_fitness
-        self.stats.n_nonfinite += int(bad_policies.sum())
-        self.stats.n_evaluations += n_policies
-        return fitness
-
-    def _advance(self, block: _Block, population: CompiledPopulation, step: int, rollout: _RolloutState) -> None:
-        """One time step of every live row of ``block``: act, step the model, book rewards."""
-        n_block, n_columns = block.active.shape
-        state_shape = tuple(block.states.shape[2:])
-        started = time.perf_counter()
-        raw = population.evaluate(self._inputs(block.states))  # (n_block * n_actions, n_columns)
-        self.stats.seconds_interpreter += time.perf_counter() - started
-        actions = raw.view(n_block, self.n_actions, n_columns).transpose(1, 2).reshape(-1, self.n_actions)
-        flat_states = block.states.view(n_block * n_columns, *state_shape)
-
-        every_row = block.n_active == n_block * n_columns  # then no gather and no scatter
-        rows = None if every_row else block.active.view(-1).nonzero().squeeze(1)
-        global_rows = block.global_rows.view(-1) if every_row else block.global_rows.view(-1)[rows]
-        row_states = flat_states if every_row else flat_states.index_select(0, rows)
-        row_actions = actions if every_row else actions.index_select(0, rows)
-        bad = None
-        if not bool(torch.isfinite(row_actions.sum())):  # one reduction; per row only when needed
-            finite = torch.isfinite(row_actions).all(1)
-            bad = ~finite if rollout.done is None else ~finite & ~rollout.done[global_rows]
-            row_actions = torch.where(finite.unsqueeze(1), row_actions, torch.zeros_like(row_actions))
-        row_actions = torch.clamp(row_actions, self._action_low, self._action_high)
-
-        next_states, rewards, terminals = self._step(row_states, row_actions)
-        if not bool(torch.isfinite(rewards.sum() + next_states.sum())):
-            finite = torch.isfinite(next_states.reshape(len(rewards), -1)).all(1) & torch.isfinite(rewards)
-            bad = ~finite if bad is None else bad | ~finite
-            rewards = torch.where(finite, rewards, torch.zeros_like(rewards))
-            next_states = torch.where(finite.view(-1, *[1] * len(state_shape)), next_states, 0.0)
-        rollout.returns.index_add_(0, global_rows, rewards * self._discounts[step])
-        if every_row:  # a copy, in case the model hands out a buffer it reuses
-            flat_states.copy_(next_states)
-        else:
-            flat_states.index_copy_(0, rows, next_states)
-
-        if rollout.done is not None:
-            rollout.done[global_rows[terminals]] = True
-        elif bool(terminals.any()):  # frozen from now on: the reward repeats to the horizon
-            rollout.returns.index_add_(0, global_rows[terminals], rewards[terminals] * self._tails[step])
-            finished = terminals.nonzero().squeeze(1) if every_row else rows[terminals]
-            block.active.view(-1)[finished] = False
-        if bad is not None and bool(bad.any()):
-            bad_rows = bad.nonzero().squeeze(1) if every_row else rows[bad]
-            rollout.invalid[block.policy_ids[bad_rows // n_columns]] = True
-            block.active &= ~rollout.invalid[block.policy_ids].unsqueeze(1)
-
-
-@dataclass
-class _RolloutState:
-    """Per-group results: returns per (policy, start state) row, invalid policies, and the
-    terminal flags of rows that are stepped on regardless (``compact=False`` only)."""
-
-    returns: torch.Tensor
-    invalid: torch.Tensor
-    done: torch.Tensor | None
-
-
-class _Block:
-    """The live part of a rollout group: policies x start states still being stepped."""
-
-    def __init__(self, states: torch.Tensor, policy_ids: torch.Tensor, start_ids: torch.Tensor) -> None:
-        self.states = states  # (n_block, n_columns, *state_shape)
-        self.policy_ids = policy_ids  # block row -> policy
-        self.start_ids = start_ids  # block column -> start state
-        self.active = torch.ones(len(policy_ids), len(start_ids), dtype=torch.bool, device=states.device)
-        self.n_active = self.active.numel()
-        self.kept_policies: torch.Tensor | None = None
-        self.global_rows = self._global_rows(len(start_ids))
-
-    @classmethod
-    def start(cls, start_states: torch.Tensor, n_policies: int) -> _Block:
-        device = start_states.device
-        states = start_states.unsqueeze(0).repeat(n_policies, *[1] * start_states.dim())
-        return cls(states, torch.arange(n_policies, device=device), torch.arange(len(start_states), device=device))
-
-    def _global_rows(self, n_start: int) -> torch.Tensor:
-        """Row of each block entry in the (policies * start states) result arrays."""
-        return self.policy_ids.unsqueeze(1) * n_start + self.start_ids.unsqueeze(0)
-
-    def compact(self, n_start: int) -> bool:
-        """Drop finished start states and, in batches, finished policies; ``False`` when all done.
-
-        Dropping policies means rebuilding the interpreter's index tensors, so it waits
-        until a quarter of the block's policies are finished; ``kept_policies`` then says
-        which of the old block's policies remain.
-        """
-        self.kept_policies = None
-        columns_alive = self.active.any(0)
-        n_columns = int(columns_alive.sum())
-        if n_columns == 0:
-            return False
-        changed = False
-        if n_columns < len(self.start_ids):
-            self.active, self.states = self.active[:, columns_alive], self.states[:, columns_alive]
-            self.start_ids = self.start_ids[columns_alive]
-            changed = True
-        policies_alive = self.active.any(1)
-        if int(policies_alive.sum()) <= 0.75 * len(self.policy_ids):
-            self.active, self.states = self.active[policies_alive], self.states[policies_alive]
-            self.policy_ids = self.policy_ids[policies_alive]
-            self.kept_policies = policies_alive.nonzero().squeeze(1)  # positions in the old block
-            changed = True
-        if changed:
-            self.states = self.states.contiguous()
-            self.global_rows = self._global_rows(n_start)
-        self.n_active = int(self.active.sum())
-        return True
 
 
 def _task_layer(model: Any) -> Any:

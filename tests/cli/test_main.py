@@ -41,6 +41,7 @@ def test_fit_refuses_a_broken_file_naming_the_column(tmp_path, capsys):
     assert "state_rho" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_run_writes_the_run_directory_and_resumes(tmp_path, capsys):
     out = tmp_path / "run"
     arguments = ["run", "mountain-car", "--out", str(out), "--population-size", "12", "--n-generations", "2",
@@ -60,6 +61,7 @@ def test_run_writes_the_run_directory_and_resumes(tmp_path, capsys):
     assert json.loads((out / "checkpoint.json").read_text())["generation"] == 4
 
 
+@pytest.mark.slow
 def test_evaluate_scores_a_front_file(tmp_path, capsys):
     out = tmp_path / "run"
     main(["run", "mountain-car", "--out", str(out), "--population-size", "12", "--n-generations", "1",

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from change_quality import NoChangeModel, markov_change_scores
 from gprl.cli.model_bench import model_step_rows_per_second
 from gprl.data import collect_transitions
 from gprl.envs import make_physics
@@ -26,6 +27,21 @@ def mountain_car_data():
 @pytest.fixture(scope="module")
 def mountain_car_model(mountain_car_data):
     return MLPWorldModel(max_epochs=30, seed=0).fit(mountain_car_data)
+
+
+@pytest.fixture(scope="module")
+def mountain_car_held_out():
+    """Fresh episodes (another seed): data the model has never seen."""
+    return collect_transitions("gprl/MountainCar-v0", 1000, seed=1)
+
+
+# The fixture's model scores 0.04 (rho) and 0.12 (rho_dot); predicting no change scores >= 1.
+MAX_RELATIVE_CHANGE_RMSE = 0.3
+
+
+def assert_predicts_the_change(model, transitions):
+    scores = markov_change_scores(model, transitions)
+    assert all(score < MAX_RELATIVE_CHANGE_RMSE for score in scores.values()), scores
 
 
 def _random_rows(model, n_rows, seed=0):
@@ -78,10 +94,20 @@ def test_model_step_equals_per_variable_modules(mountain_car_model):
     torch.testing.assert_close(model.step(states, actions).next_states.double(), expected, rtol=1e-5, atol=1e-5)
 
 
-def test_mlp_learns_mountain_car_to_small_generalisation_error(mountain_car_model):
+def test_mlp_learns_the_change_of_the_mountain_car_state(mountain_car_model, mountain_car_held_out):
+    assert_predicts_the_change(mountain_car_model, mountain_car_held_out)
+
+
+def test_the_change_check_rejects_a_model_that_predicts_no_change(mountain_car_model, mountain_car_held_out):
+    with pytest.raises(AssertionError):
+        assert_predicts_the_change(NoChangeModel(mountain_car_model), mountain_car_held_out)
+
+
+def test_generalisation_errors_report_the_change_error_on_held_out_episodes(mountain_car_model, mountain_car_data):
     errors = mountain_car_model.generalisation_errors_.set_index("variable")
-    assert list(errors.index) == ["rho", "rho_dot"]
-    assert (errors["relative_rmse"] < 0.2).all(), errors
+    _, _, generalisation = mountain_car_data.split((0.8, 0.1, 0.1), seed=0)
+    expected = markov_change_scores(mountain_car_model, generalisation)
+    assert errors["relative_delta_rmse"].to_dict() == pytest.approx(expected, rel=1e-6)
 
 
 def test_known_reward_and_terminal_come_from_the_physics(mountain_car_model):
@@ -155,9 +181,11 @@ def test_absorbed_rows_are_the_rows_whose_state_is_already_terminal():
 def test_learned_reward_model_predicts_reward_and_terminal():
     data = collect_transitions("gprl/CartPole-v0", 2000, seed=0)
     model = MLPWorldModel(reward="learned", max_epochs=40, seed=0).fit(data)
-    result = model.step(data.states, data.actions)
-    accuracy = (result.terminals.numpy() == data.terminals).mean()
-    assert accuracy > 0.85
+    terminals = model.step(data.states, data.actions).terminals.numpy()
+    # 88% of these rows are terminal, so "always terminal" has accuracy 0.88; balanced
+    # accuracy (the mean of the two classes' recalls) scores any constant flag 0.5.
+    balanced_accuracy = (terminals[data.terminals].mean() + (~terminals[~data.terminals]).mean()) / 2
+    assert balanced_accuracy > 0.75
     # The cart-pole reward is a step function (0, -0.1, -1): far better than a constant, not exact.
     assert model.generalisation_errors_.set_index("variable").loc["reward", "relative_rmse"] < 0.8
 

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from change_quality import NoChangeModel, window_change_scores
 from gprl.data import collect_transitions
 from gprl.envs import IB_OBSERVATION_NAMES, apply_action_to_observation, ib_reward
 from gprl.exceptions import NotFittedError
@@ -26,7 +27,36 @@ def ib_data():
 
 @pytest.fixture(scope="module")
 def ib_model(ib_data):
+    """Trained briefly: enough for the tests of the step's mechanics, not for its accuracy."""
     return RecurrentWorldModel(history=HISTORY, hidden_size=16, head_size=16, max_epochs=8, seed=0).fit(ib_data)
+
+
+@pytest.fixture(scope="module")
+def accurate_ib_model():
+    """Twice the data and longer training: the change of f and c is mostly noise on little data."""
+    data = collect_transitions(
+        "gprl/IndustrialBenchmark-v0", 6000, seed=0, episode_length=300, setpoints=(30, 60, 90)
+    )
+    return RecurrentWorldModel(
+        history=HISTORY, hidden_size=16, head_size=16, max_epochs=12, learning_rate=1e-2, seed=0
+    ).fit(data)
+
+
+@pytest.fixture(scope="module")
+def ib_held_out():
+    """Fresh episodes (another seed): data neither model has seen."""
+    return collect_transitions(
+        "gprl/IndustrialBenchmark-v0", 1500, seed=1, episode_length=300, setpoints=(30, 60, 90)
+    )
+
+
+# The accurate model scores about 0.73 (f) and 0.64 (c); predicting no change scores >= 1.
+MAX_RELATIVE_CHANGE_RMSE = 0.85
+
+
+def assert_predicts_the_change_of_fatigue_and_consumption(model, transitions):
+    scores = window_change_scores(model, transitions, ("f", "c"))
+    assert all(score < MAX_RELATIVE_CHANGE_RMSE for score in scores.values()), scores
 
 
 def _windows(data, rows):
@@ -34,10 +64,20 @@ def _windows(data, rows):
     return windows, torch.as_tensor(data.actions[rows], dtype=torch.float32)
 
 
-def test_recurrent_model_learns_fatigue_and_consumption(ib_model):
+@pytest.mark.slow
+def test_recurrent_model_learns_the_change_of_fatigue_and_consumption(accurate_ib_model, ib_held_out):
+    assert_predicts_the_change_of_fatigue_and_consumption(accurate_ib_model, ib_held_out)
+
+
+def test_the_change_check_rejects_a_model_that_predicts_no_change(ib_model, ib_held_out):
+    with pytest.raises(AssertionError):
+        assert_predicts_the_change_of_fatigue_and_consumption(NoChangeModel(ib_model), ib_held_out)
+
+
+def test_generalisation_errors_report_fatigue_and_consumption(ib_model):
     errors = ib_model.generalisation_errors_.set_index("variable")
     assert list(errors.index) == ["f", "c"]
-    assert (errors["relative_rmse"] < 1.0).all(), errors
+    assert errors[["rmse", "relative_delta_rmse"]].notna().all().all(), errors
 
 
 def test_step_shifts_the_window_and_puts_the_new_observation_first(ib_model, ib_data):

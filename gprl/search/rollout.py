@@ -1,0 +1,245 @@
+"""Batched rollouts: a group of policies advances from every start state at once.
+
+All individuals times all start states advance in one world-model call per time step,
+and all trees are interpreted together by :mod:`gprl.search.interpreter`: a generation at
+paper scale is 1000 policies x 1000 start states x 100 steps, 10^8 rows, so any Python work
+per policy or per state would dominate.
+
+Rollouts that reach an absorbing state stop costing work (``compact=True``): their state
+is frozen, so the reward they just received repeats for the rest of the horizon and is
+added in one go. The live rollouts form a dense block (policies x start states) that
+shrinks as start states and policies finish; inside it only rows not yet absorbed are
+stepped. NaN or infinity in an action or in the model's response marks the policy
+invalid and stops its rows; :class:`~gprl.search.fitness.ModelReturn` turns the returns
+into fitness.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import torch
+
+from gprl.search.inputs import InputColumns
+from gprl.search.interpreter import CompiledPopulation, compile_population
+
+if TYPE_CHECKING:
+    from gprl.search.fitness import FitnessStats
+
+
+class PopulationRollout:
+    """Discounted returns of groups of policies from fixed start states in a world model.
+
+    Args:
+        model: a ``WorldModel`` with ``step``, ``action_names`` and action bounds.
+        start_states: ``(n, n_states)`` or ``(n, history, n_states)`` on ``device``, in
+            ``dtype``; the states every policy starts from (absorbed ones already dropped).
+        inputs: what a policy reads from a state; also the primitive set the trees compile against.
+        horizon, gamma: rollout length and discount.
+        chunk_rows: most rows per ``model.step`` call (bounds memory).
+        compact: freeze terminal rollouts and repeat their last reward (see the module
+            docstring); ``False`` steps every row for the whole horizon.
+        stats: counters this object adds its model calls, rows and timings to.
+    """
+
+    def __init__(
+        self,
+        model: Any,
+        start_states: torch.Tensor,
+        inputs: InputColumns,
+        *,
+        horizon: int,
+        gamma: float,
+        chunk_rows: int,
+        compact: bool,
+        dtype: torch.dtype,
+        device: torch.device,
+        stats: FitnessStats,
+    ) -> None:
+        self.model = model
+        self.start_states = start_states
+        self.inputs = inputs
+        self.horizon = horizon
+        self.chunk_rows = chunk_rows
+        self.compact = compact
+        self.dtype = dtype
+        self.device = device
+        self.stats = stats
+        self.n_actions = len(model.action_names)
+        self._action_low = torch.as_tensor(model.action_low, dtype=dtype, device=device)
+        self._action_high = torch.as_tensor(model.action_high, dtype=dtype, device=device)
+        discounts = gamma ** np.arange(horizon, dtype=np.float64)
+        self._discounts = discounts.tolist()
+        # tail[t]: discount mass of the steps after t, earned by a frozen rollout's repeated reward.
+        self._tails = (np.cumsum(discounts[::-1])[::-1] - discounts).tolist()
+
+    @torch.no_grad()  # not inference_mode: tensors a model allocates here must stay usable outside
+    def run(self, policies: list[list[Any]]) -> tuple[np.ndarray, np.ndarray]:
+        """Roll out every policy (a list of trees, one per action); the whole group advances together.
+
+        Returns:
+            The discounted returns of each policy summed over the start states (float64),
+            and whether each policy produced NaN or infinity (bool).
+        """
+        n_policies, n_start = len(policies), len(self.start_states)
+        block = _Block.start(self.start_states, n_policies)
+        population = self._compile(policies)
+        rollout = _RolloutState(
+            returns=torch.zeros(n_policies * n_start, dtype=torch.float64, device=self.device),
+            invalid=torch.zeros(n_policies, dtype=torch.bool, device=self.device),
+            done=None if self.compact else torch.zeros(n_policies * n_start, dtype=torch.bool, device=self.device),
+        )
+        for step in range(self.horizon):
+            self._advance(block, population, step, rollout)
+            if not block.compact(n_start):
+                break
+            if block.kept_policies is not None:  # cheap: no tree is parsed again
+                started = time.perf_counter()
+                population = population.subset(block.kept_policies.cpu().numpy())
+                self.stats.seconds_compile += time.perf_counter() - started
+        return rollout.returns.view(n_policies, n_start).sum(1).cpu().numpy(), rollout.invalid.cpu().numpy()
+
+    def _compile(self, policies: list[list[Any]]) -> CompiledPopulation:
+        started = time.perf_counter()
+        trees = [tree for trees in policies for tree in trees]
+        population = compile_population(
+            trees,
+            self.inputs,
+            input_index=np.repeat(np.arange(len(policies)), self.n_actions),
+            dtype=self.dtype,
+            device=self.device,
+        )
+        self.stats.seconds_compile += time.perf_counter() - started
+        return population
+
+    def _step(self, states: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``model.step`` in chunks of ``chunk_rows``; rewards ``(n,)``, terminals bool ``(n,)``."""
+        started = time.perf_counter()
+        parts = []
+        for start in range(0, len(states), self.chunk_rows):
+            result = self.model.step(states[start : start + self.chunk_rows], actions[start : start + self.chunk_rows])
+            parts.append(result)
+            self.stats.n_model_calls += 1
+        if len(parts) == 1:
+            next_states, rewards, terminals = parts[0]
+        else:
+            next_states = torch.cat([part[0] for part in parts])
+            rewards = torch.cat([part[1].reshape(-1) for part in parts])
+            terminals = torch.cat([part[2].reshape(-1) for part in parts])
+        self.stats.seconds_model += time.perf_counter() - started
+        self.stats.n_rows_stepped += len(states)
+        return (
+            next_states.to(self.dtype).reshape(states.shape),
+            rewards.reshape(-1).to(torch.float64),
+            terminals.reshape(-1).to(torch.bool),
+        )
+
+    def _advance(self, block: _Block, population: CompiledPopulation, step: int, rollout: _RolloutState) -> None:
+        """One time step of every live row of ``block``: act, step the model, book rewards."""
+        n_block, n_columns = block.active.shape
+        state_shape = tuple(block.states.shape[2:])
+        started = time.perf_counter()
+        raw = population.evaluate(self.inputs(block.states))  # (n_block * n_actions, n_columns)
+        self.stats.seconds_interpreter += time.perf_counter() - started
+        actions = raw.view(n_block, self.n_actions, n_columns).transpose(1, 2).reshape(-1, self.n_actions)
+        flat_states = block.states.view(n_block * n_columns, *state_shape)
+
+        every_row = block.n_active == n_block * n_columns  # then no gather and no scatter
+        rows = None if every_row else block.active.view(-1).nonzero().squeeze(1)
+        global_rows = block.global_rows.view(-1) if every_row else block.global_rows.view(-1)[rows]
+        row_states = flat_states if every_row else flat_states.index_select(0, rows)
+        row_actions = actions if every_row else actions.index_select(0, rows)
+        bad = None
+        if not bool(torch.isfinite(row_actions.sum())):  # one reduction; per row only when needed
+            finite = torch.isfinite(row_actions).all(1)
+            bad = ~finite if rollout.done is None else ~finite & ~rollout.done[global_rows]
+            row_actions = torch.where(finite.unsqueeze(1), row_actions, torch.zeros_like(row_actions))
+        row_actions = torch.clamp(row_actions, self._action_low, self._action_high)
+
+        next_states, rewards, terminals = self._step(row_states, row_actions)
+        if not bool(torch.isfinite(rewards.sum() + next_states.sum())):
+            finite = torch.isfinite(next_states.reshape(len(rewards), -1)).all(1) & torch.isfinite(rewards)
+            bad = ~finite if bad is None else bad | ~finite
+            rewards = torch.where(finite, rewards, torch.zeros_like(rewards))
+            next_states = torch.where(finite.view(-1, *[1] * len(state_shape)), next_states, 0.0)
+        rollout.returns.index_add_(0, global_rows, rewards * self._discounts[step])
+        if every_row:  # a copy, in case the model hands out a buffer it reuses
+            flat_states.copy_(next_states)
+        else:
+            flat_states.index_copy_(0, rows, next_states)
+
+        if rollout.done is not None:
+            rollout.done[global_rows[terminals]] = True
+        elif bool(terminals.any()):  # frozen from now on: the reward repeats to the horizon
+            rollout.returns.index_add_(0, global_rows[terminals], rewards[terminals] * self._tails[step])
+            finished = terminals.nonzero().squeeze(1) if every_row else rows[terminals]
+            block.active.view(-1)[finished] = False
+        if bad is not None and bool(bad.any()):
+            bad_rows = bad.nonzero().squeeze(1) if every_row else rows[bad]
+            rollout.invalid[block.policy_ids[bad_rows // n_columns]] = True
+            block.active &= ~rollout.invalid[block.policy_ids].unsqueeze(1)
+
+
+@dataclass
+class _RolloutState:
+    """Per-group results: returns per (policy, start state) row, invalid policies, and the
+    terminal flags of rows that are stepped on regardless (``compact=False`` only)."""
+
+    returns: torch.Tensor
+    invalid: torch.Tensor
+    done: torch.Tensor | None
+
+
+class _Block:
+    """The live part of a rollout group: policies x start states still being stepped."""
+
+    def __init__(self, states: torch.Tensor, policy_ids: torch.Tensor, start_ids: torch.Tensor) -> None:
+        self.states = states  # (n_block, n_columns, *state_shape)
+        self.policy_ids = policy_ids  # block row -> policy
+        self.start_ids = start_ids  # block column -> start state
+        self.active = torch.ones(len(policy_ids), len(start_ids), dtype=torch.bool, device=states.device)
+        self.n_active = self.active.numel()
+        self.kept_policies: torch.Tensor | None = None
+        self.global_rows = self._global_rows(len(start_ids))
+
+    @classmethod
+    def start(cls, start_states: torch.Tensor, n_policies: int) -> _Block:
+        device = start_states.device
+        states = start_states.unsqueeze(0).repeat(n_policies, *[1] * start_states.dim())
+        return cls(states, torch.arange(n_policies, device=device), torch.arange(len(start_states), device=device))
+
+    def _global_rows(self, n_start: int) -> torch.Tensor:
+        """Row of each block entry in the (policies * start states) result arrays."""
+        return self.policy_ids.unsqueeze(1) * n_start + self.start_ids.unsqueeze(0)
+
+    def compact(self, n_start: int) -> bool:
+        """Drop finished start states and, in batches, finished policies; ``False`` when all done.
+
+        Dropping policies means rebuilding the interpreter's index tensors, so it waits
+        until a quarter of the block's policies are finished; ``kept_policies`` then says
+        which of the old block's policies remain.
+        """
+        self.kept_policies = None
+        columns_alive = self.active.any(0)
+        n_columns = int(columns_alive.sum())
+        if n_columns == 0:
+            return False
+        changed = False
+        if n_columns < len(self.start_ids):
+            self.active, self.states = self.active[:, columns_alive], self.states[:, columns_alive]
+            self.start_ids = self.start_ids[columns_alive]
+            changed = True
+        policies_alive = self.active.any(1)
+        if int(policies_alive.sum()) <= 0.75 * len(self.policy_ids):
+            self.active, self.states = self.active[policies_alive], self.states[policies_alive]
+            self.policy_ids = self.policy_ids[policies_alive]
+            self.kept_policies = policies_alive.nonzero().squeeze(1)  # positions in the old block
+            changed = True
+        if changed:
+            self.states = self.states.contiguous()
+            self.global_rows = self._global_rows(n_start)
+        self.n_active = int(self.active.sum())
+        return True
