@@ -25,7 +25,6 @@ import dataclasses
 import difflib
 import inspect
 import logging
-import sys
 import time
 import types
 import typing
@@ -246,11 +245,6 @@ def _docstring_parts(docstring: str) -> tuple[str, dict[str, str]]:
     return summary, help_texts
 
 
-def show_progress() -> bool:
-    """Progress bars only for a person watching a terminal, never in logs or tests."""
-    return sys.stderr.isatty()
-
-
 # ----------------------------------------------------------------------------- running
 def run_fronts_seed(config: FrontsConfig, seed: int, directory: Path) -> pd.DataFrame:
     """One independent run: data, world model, policy search, real-dynamics evaluation."""
@@ -270,7 +264,6 @@ def run_fronts_seed(config: FrontsConfig, seed: int, directory: Path) -> pd.Data
         start_states=config.start_states,
         horizon=config.horizon,
         seed=seed,
-        progress=show_progress(),
     ).fit(model, data)
     search.pareto_front_.save(directory / "front.json")
     write_csv(directory / "history.csv", search.history_)

@@ -32,6 +32,7 @@ from gprl.models import (
     prediction_error_record,
     read_model,
     save_model,
+    saved_parameters,
     set_data_spaces,
 )
 
@@ -134,7 +135,7 @@ class LinearWorldModel:
     def load(cls, directory: str | Path, *, device: str | torch.device = "cpu") -> LinearWorldModel:
         """Rebuild a model written by :meth:`save`."""
         metadata, tensors = read_model(directory, cls.registry_name)
-        model = cls(**metadata["parameters"], device=device)
+        model = cls(**saved_parameters(metadata, cls, directory), device=device)
         set_data_spaces(model, metadata)
         model.coefficients_ = tensors["coefficients"].numpy()
         model.generalisation_errors_ = pd.DataFrame.from_records(

@@ -26,7 +26,7 @@ def collect(arguments: argparse.Namespace) -> int:
         arguments.n_transitions,
         seed=arguments.seed,
         episode_length=arguments.episode_length,
-        progress=not arguments.no_progress,
+        progress=_progress(arguments),
         **names,
     )
     out = arguments.out or Path(f"{benchmark.slug}.parquet")
@@ -50,7 +50,7 @@ def fit(arguments: argparse.Namespace) -> int:
     benchmark = get_benchmark(data.benchmark) if data.benchmark is not None else None
     name = arguments.world_model or (benchmark.world_model if benchmark else "mlp")
     reward = arguments.reward or ("known" if benchmark is not None and benchmark.reward == "known" else "learned")
-    wanted = {"seed": arguments.seed, "verbose": not arguments.no_progress, "reward": reward,
+    wanted = {"seed": arguments.seed, "progress": _progress(arguments), "reward": reward,
               "max_epochs": arguments.max_epochs}
     accepted = inspect.signature(model_class(name)).parameters
     for flag, key in (("--reward", "reward"), ("--max-epochs", "max_epochs")):
@@ -92,7 +92,7 @@ def run(arguments: argparse.Namespace) -> int:
         data_path=arguments.data,
         model_path=arguments.model,
         resume=arguments.resume,
-        progress=not arguments.no_progress,
+        progress=_progress(arguments),
     )
     print(result.summary())
     return 0
@@ -119,7 +119,7 @@ def evaluate(arguments: argparse.Namespace) -> int:
         transitions=transitions,
         horizon=arguments.horizon,
         gamma=gamma,
-        progress=not arguments.no_progress,
+        progress=_progress(arguments),
     )
     with pd.option_context("display.max_colwidth", 80, "display.width", 160):
         print(scores.to_string(index=False))
@@ -136,3 +136,8 @@ def bench(arguments: argparse.Namespace) -> int:
     for record in run_benchmarks(quick=arguments.quick, seed=arguments.seed, **options):
         print(json.dumps(record), flush=True)
     return 0
+
+
+def _progress(arguments: argparse.Namespace) -> bool | None:
+    """``--no-progress`` silences the bars; otherwise they show when a person watches."""
+    return False if arguments.no_progress else None

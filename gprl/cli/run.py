@@ -75,7 +75,7 @@ def run_pipeline(
     data_path: str | Path | None = None,
     model_path: str | Path | None = None,
     resume: bool = False,
-    progress: bool = True,
+    progress: bool | None = None,
 ) -> RunResult:
     """Run (or resume) the whole GPRL pipeline into ``directory``."""
     started = time.perf_counter()
@@ -117,7 +117,7 @@ def zero_action(front: ParetoFront) -> Policy:
 
 def _real_scores(
     policies: ParetoFront | Policy, benchmark: Any, settings: ExperimentSettings, *, n_eval: int,
-    data: Transitions, progress: bool,
+    data: Transitions, progress: bool | None,
 ) -> pd.DataFrame:
     """Real-task scores for every start-state protocol the benchmark reports."""
     return pd.concat(
@@ -150,7 +150,7 @@ def _resume_settings(directory: Path, settings: ExperimentSettings) -> Experimen
 
 
 def _data(
-    settings: ExperimentSettings, directory: Path, data_path: str | Path | None, resume: bool, progress: bool
+    settings: ExperimentSettings, directory: Path, data_path: str | Path | None, resume: bool, progress: bool | None
 ) -> Transitions:
     target = directory / "data.parquet"
     if resume and target.is_file():
@@ -172,7 +172,7 @@ def _model(
     data: Transitions,
     model_path: str | Path | None,
     resume: bool,
-    progress: bool,
+    progress: bool | None,
 ) -> Any:
     target = directory / "model"
     if resume and target.is_dir():
@@ -186,13 +186,13 @@ def _model(
     return model
 
 
-def world_model_options(settings: ExperimentSettings, data: Transitions, *, progress: bool) -> dict[str, Any]:
+def world_model_options(settings: ExperimentSettings, data: Transitions, *, progress: bool | None) -> dict[str, Any]:
     """The experiment's model arguments, a learned reward where gprl knows no reward function,
     and a training progress bar where the model class offers one."""
     options = settings.model_options()
     parameters = inspect.signature(model_class(settings.world_model)).parameters
     if "reward" in parameters and (data.benchmark is None or get_benchmark(data.benchmark).reward == "learned"):
         options["reward"] = "learned"
-    if "verbose" in parameters:
-        options["verbose"] = progress
+    if "progress" in parameters:
+        options["progress"] = progress
     return options

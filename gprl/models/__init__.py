@@ -24,7 +24,7 @@ from gprl.models.base import (
 )
 from gprl.models.mlp import MLPWorldModel, absorbed_rows
 from gprl.models.recurrent import RecurrentWorldModel
-from gprl.models.serialization import read_metadata, read_model, save_model
+from gprl.models.serialization import read_metadata, read_model, save_model, saved_parameters
 from gprl.models.training import ERROR_COLUMNS, prediction_error_record
 from gprl.models.true_dynamics import TrueDynamicsModel, open_loop_errors, summarise_open_loop_errors
 
@@ -48,6 +48,7 @@ __all__ = [
     "prediction_error_record",
     "read_model",
     "save_model",
+    "saved_parameters",
     "set_data_spaces",
     "summarise_open_loop_errors",
 ]

@@ -72,7 +72,8 @@ class MLPWorldModel:
         kernel_backend: ``"auto"`` (the compiled numba kernel on the CPU when numba is
             installed, else torch), ``"compiled"`` or ``"torch"``; see
             :class:`~gprl.models.fused.FusedMLPKernel`. The backends agree to float32 rounding.
-        verbose: show a tqdm progress bar while training.
+        progress: show a progress bar over the training epochs; None: when a person watches
+            (a terminal or a notebook), see :mod:`gprl.progress`.
 
     Absorbing states: the model does not learn to freeze terminal states (policy search
     freezes rollouts itself once they are terminal), so training ignores transitions whose
@@ -106,7 +107,7 @@ class MLPWorldModel:
         device: str | torch.device = "cpu",
         chunk_size: int = 16_384,
         kernel_backend: str = "auto",
-        verbose: bool = False,
+        progress: bool | None = None,
     ) -> None:
         self.hidden_sizes = tuple(hidden_sizes)
         self.reward = reward
@@ -118,7 +119,7 @@ class MLPWorldModel:
         self.device = torch.device(device)
         self.chunk_size = chunk_size
         self.kernel_backend = kernel_backend
-        self.verbose = verbose
+        self.progress = progress
 
     # ------------------------------------------------------------------ fitting
     def fit(
@@ -194,7 +195,7 @@ class MLPWorldModel:
         return TrainingSettings(
             max_epochs=self.max_epochs, batch_size=self.batch_size,
             learning_rate=self.learning_rate, patience=self.patience,
-            verbose=self.verbose, description=description,
+            progress=self.progress, description=description,
         )
 
     def _physics(self, transitions: Transitions) -> Physics:
@@ -203,14 +204,14 @@ class MLPWorldModel:
         if transitions.benchmark is None:
             raise ValueError(
                 "reward='known' needs the benchmark's reward function, but the data names no "
-                "benchmark; pass reward='learned' or collect the data with a gprl benchmark."
+                "benchmark; pass reward='learned' (gprl fit --reward learned) or collect the data with a gprl benchmark."
             )
         try:
             return make_physics(transitions.benchmark, **transitions.env_kwargs)
         except UnknownNameError as error:
             raise ValueError(
                 f"reward='known' needs a benchmark with physics, but {transitions.benchmark!r} has "
-                f"none ({error}); pass reward='learned'."
+                f"none ({error}); pass reward='learned' (gprl fit --reward learned)."
             ) from error
 
     def _normalise(self, values: np.ndarray, mean: np.ndarray, std: np.ndarray) -> torch.Tensor:
@@ -371,7 +372,7 @@ class MLPWorldModel:
             "max_epochs": self.max_epochs, "batch_size": self.batch_size,
             "learning_rate": self.learning_rate, "patience": self.patience, "seed": self.seed,
             "chunk_size": self.chunk_size, "kernel_backend": self.kernel_backend,
-            "verbose": self.verbose,
+            "progress": self.progress,
         }
 
     def __repr__(self) -> str:

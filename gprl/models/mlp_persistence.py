@@ -19,7 +19,7 @@ import torch
 
 from gprl.models.base import data_spaces, set_data_spaces
 from gprl.models.fused import StackedMLPs
-from gprl.models.serialization import read_model, save_model
+from gprl.models.serialization import read_model, save_model, saved_parameters
 from gprl.models.training import ERROR_COLUMNS
 
 if TYPE_CHECKING:
@@ -50,7 +50,7 @@ def load_mlp_model(
 ) -> MLPWorldModel:
     """Rebuild a model written by :func:`save_mlp_model`; ``cls`` is the class to construct."""
     metadata, tensors = read_model(directory, cls.registry_name)
-    parameters = {**metadata["parameters"], "device": device}
+    parameters = {**saved_parameters(metadata, cls, directory), "device": device}
     parameters["hidden_sizes"] = tuple(parameters["hidden_sizes"])
     model = cls(**parameters)
     set_data_spaces(model, metadata)

@@ -29,7 +29,7 @@ from torch import nn
 from gprl.envs.industrial_benchmark import IB_OBSERVATION_NAMES, apply_action_to_observation, ib_reward
 from gprl.exceptions import NotFittedError
 from gprl.models.base import StepResult, data_spaces, set_data_spaces
-from gprl.models.serialization import read_model, save_model
+from gprl.models.serialization import read_model, save_model, saved_parameters
 from gprl.models.training import (
     ERROR_COLUMNS,
     TrainingSettings,
@@ -80,7 +80,8 @@ class RecurrentWorldModel:
         seed: seeds initialisation, minibatch order and the split.
         device: torch device of the weights and the returned tensors.
         chunk_size: rows per chunk in ``step`` (bounds the GRU's working memory).
-        verbose: show a tqdm progress bar while training.
+        progress: show a progress bar over the training epochs; None: when a person watches
+            (a terminal or a notebook), see :mod:`gprl.progress`.
 
     Attributes (after ``fit``):
         generalisation_errors_: one row each for ``f`` and ``c``: one-step RMSE on the
@@ -103,7 +104,7 @@ class RecurrentWorldModel:
         seed: int | None = 0,
         device: str | torch.device = "cpu",
         chunk_size: int = 16_384,
-        verbose: bool = False,
+        progress: bool | None = None,
     ) -> None:
         self.history = history
         self.hidden_size = hidden_size
@@ -115,7 +116,7 @@ class RecurrentWorldModel:
         self.seed = seed
         self.device = torch.device(device)
         self.chunk_size = chunk_size
-        self.verbose = verbose
+        self.progress = progress
 
     # ------------------------------------------------------------------ fitting
     def fit(
@@ -162,7 +163,7 @@ class RecurrentWorldModel:
             TrainingSettings(
                 max_epochs=self.max_epochs, batch_size=self.batch_size,
                 learning_rate=self.learning_rate, patience=self.patience,
-                verbose=self.verbose, description="recurrent",
+                progress=self.progress, description="recurrent",
             ),
             generator=generator,
             group_names=list(PREDICTED),
@@ -323,7 +324,7 @@ class RecurrentWorldModel:
     def load(cls, directory: str | Path, *, device: str | torch.device = "cpu") -> RecurrentWorldModel:
         """Rebuild a model written by :meth:`save` (weights-only ``torch.load``)."""
         metadata, tensors = read_model(directory, cls.registry_name)
-        model = cls(**{**metadata["parameters"], "device": device})
+        model = cls(**{**saved_parameters(metadata, cls, directory), "device": device})
         set_data_spaces(model, metadata)
         model.observation_mean_ = tensors["observation_mean"].numpy()
         model.observation_std_ = tensors["observation_std"].numpy()
@@ -348,7 +349,7 @@ class RecurrentWorldModel:
             "history": self.history, "hidden_size": self.hidden_size, "head_size": self.head_size,
             "max_epochs": self.max_epochs, "batch_size": self.batch_size,
             "learning_rate": self.learning_rate, "patience": self.patience, "seed": self.seed,
-            "chunk_size": self.chunk_size, "verbose": self.verbose,
+            "chunk_size": self.chunk_size, "progress": self.progress,
         }
 
     def __repr__(self) -> str:

@@ -83,6 +83,29 @@ def read_model(directory: str | Path, class_name: str) -> tuple[dict[str, Any], 
     return metadata, tensors
 
 
+RUNTIME_ONLY_PARAMETERS = ("progress", "verbose")  # how a fit was watched, not what it learned
+
+
+def saved_parameters(metadata: dict[str, Any], model_class: type, directory: str | Path) -> dict[str, Any]:
+    """The constructor parameters a saved model was built with, checked against its class.
+
+    Progress settings are dropped (a loaded model does not train; files from before
+    ``progress`` replaced ``verbose`` still load). Any other key the class does not take is
+    refused, so a file cannot pass arbitrary arguments to a constructor.
+    """
+    import inspect
+
+    parameters = {k: v for k, v in dict(metadata.get("parameters") or {}).items() if k not in RUNTIME_ONLY_PARAMETERS}
+    accepted = inspect.signature(model_class).parameters
+    unknown = sorted(set(parameters) - set(accepted))
+    if unknown:
+        raise ValueError(
+            f"{Path(directory) / 'model.json'}: parameters {unknown[:6]} are not arguments of "
+            f"{model_class.__name__}; was the model saved by another class or a newer gprl?"
+        )
+    return parameters
+
+
 def to_json_value(value: Any) -> Any:
     """Convert tuples, numpy scalars/arrays and DataFrames into plain JSON values."""
     if isinstance(value, dict):

@@ -18,6 +18,8 @@ import numpy as np
 import pandas as pd
 import torch
 
+from gprl.progress import show_progress
+
 logger = logging.getLogger(__name__)
 
 ERROR_COLUMNS = ["variable", "rmse", "std", "relative_rmse", "delta_std", "relative_delta_rmse"]
@@ -52,7 +54,7 @@ class TrainingSettings:
     batch_size: int
     learning_rate: float
     patience: int
-    verbose: bool = False
+    progress: bool | None = None
     description: str = "training"
     n_threads: int | None = 1  # small nets train fastest single-threaded (see limited_threads)
 
@@ -137,7 +139,7 @@ def _train(
     records = []
     epochs = range(1, settings.max_epochs + 1)
     progress = None
-    if settings.verbose:
+    if show_progress(settings.progress):
         from tqdm.auto import tqdm
 
         progress = tqdm(epochs, desc=settings.description, leave=False)

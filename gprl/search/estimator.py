@@ -52,7 +52,8 @@ class GPRL:
         checkpoint_path, checkpoint_every: write a checkpoint every N generations.
         callbacks: called with each ``GenerationRecord``; returning True stops the run.
         seed: the single source of randomness of the run.
-        progress: show a progress bar; verbose: log each generation.
+        progress: show a progress bar over the generations; None: when a person watches (a
+            terminal or a notebook). verbose: log each generation.
     """
 
     def __init__(
@@ -87,7 +88,7 @@ class GPRL:
         checkpoint_every: int = 10,
         callbacks: Sequence[Callback] = (),
         seed: int | None = 0,
-        progress: bool = False,
+        progress: bool | None = None,
         verbose: bool = False,
     ) -> None:
         self.population_size = population_size

@@ -32,6 +32,7 @@ from gprl.policy import Normalization, Policy
 from gprl.search.checkpoint import CHECKPOINT_FORMAT, generator_state, restore_generator
 from gprl.search.fitness import ModelReturn
 from gprl.search.inputs import policy_inputs, policy_variables
+from gprl.progress import ProgressBar
 from gprl.search.operator_set import ConstructorArguments, build_operators
 from gprl.search.problem import benchmark_of, physics_for, primitive_set_for, return_settings
 from gprl.search.records import GenerationRecord, histories, record_from_state, record_state
@@ -149,7 +150,8 @@ class SearchRun:
     def evolve(self) -> None:
         """Run generations until ``n_generations``, a stopping rule or a callback ends the run."""
         search = self.search
-        bar = _progress_bar(search.progress, search.n_generations, self.generation)
+        bar = ProgressBar(search.progress, total=search.n_generations, description="generations", unit="gen",
+                          initial=self.generation)
         wall_started = time.perf_counter() - self.seconds_elapsed
         try:
             while self.generation < search.n_generations:
@@ -163,21 +165,19 @@ class SearchRun:
                 self.population = self._next_population()
                 self.generation += 1
                 record = self._finish_generation(started)
-                if bar is not None:
-                    bar.update(1)
-                    bar.set_postfix(
-                        best=f"{record.best_fitness:.4g}",
-                        front=record.front_size,
-                        evals_per_s=f"{record.n_evaluations / max(record.seconds, 1e-9):.0f}",
-                    )
+                bar.update(1)
+                bar.set_postfix(
+                    best=f"{record.best_fitness:.4g}",
+                    front=record.front_size,
+                    evals_per_s=f"{record.n_evaluations / max(record.seconds, 1e-9):.0f}",
+                )
                 if self._checkpoint_due():
                     self.save_checkpoint(time.perf_counter() - wall_started)
                 if any(callback(record) for callback in search.callbacks):
                     logger.info("stopping: a callback asked to")
                     break
         finally:
-            if bar is not None:
-                bar.close()
+            bar.close()
         if search.checkpoint_path is not None:
             self.save_checkpoint(time.perf_counter() - wall_started)
 
@@ -343,11 +343,3 @@ def normalization_for(
         "mean": {name: float(value) for name, value in zip(variables, mean)},
         "std": {name: float(value) for name, value in zip(variables, std)},
     }
-
-
-def _progress_bar(enabled: bool, total: int, initial: int) -> Any:
-    if not enabled:
-        return None
-    from tqdm.auto import tqdm
-
-    return tqdm(total=total, initial=initial, desc="generations", unit="gen", dynamic_ncols=True)

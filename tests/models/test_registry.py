@@ -42,3 +42,21 @@ def test_loading_with_the_wrong_class_names_the_right_call(tmp_path):
     TrueDynamicsModel("gprl/CartPole-v0").save(tmp_path)
     with pytest.raises(ValueError, match=re.escape("load it with gprl.models.load_model(directory)")):
         MLPWorldModel.load(tmp_path)
+
+
+def test_saved_parameters_drop_progress_settings_and_refuse_foreign_arguments(tmp_path):
+    import json
+
+    import gprl
+
+    data = gprl.collect_transitions("cart-pole", 500, seed=0)
+    MLPWorldModel(seed=0, max_epochs=2, hidden_sizes=(4,)).fit(data).save(tmp_path)
+    metadata_path = tmp_path / "model.json"
+    metadata = json.loads(metadata_path.read_text())
+    metadata["parameters"]["verbose"] = True  # a file from before progress replaced verbose
+    metadata_path.write_text(json.dumps(metadata))
+    assert load_model(tmp_path).hidden_sizes == (4,)
+    metadata["parameters"]["device_map"] = "evil"
+    metadata_path.write_text(json.dumps(metadata))
+    with pytest.raises(ValueError, match=re.escape("parameters ['device_map'] are not arguments of MLPWorldModel")):
+        load_model(tmp_path)
