@@ -1,7 +1,7 @@
 """MultiScaleConstantMutation: an example operator plugin for the ``mutation`` role.
 
-It subclasses the paper's :class:`gprl.gp.GaussianConstantMutation` and changes only how
-copies are proposed; which copy survives (``select_improvement``) is inherited. It is
+It subclasses the paper's :class:`gprl.gp.GaussianConstantMutation` and changes only the step
+size of each proposed copy (``copy_sigmas``); proposing and picking the survivor are inherited. It is
 registered in ``setup.cfg`` as::
 
     [options.entry_points]
@@ -21,7 +21,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from gprl.gp import Constant, GaussianConstantMutation, PolicyIndividual
+from gprl.gp import GaussianConstantMutation
 
 
 class MultiScaleConstantMutation(GaussianConstantMutation):
@@ -46,21 +46,6 @@ class MultiScaleConstantMutation(GaussianConstantMutation):
         super().__init__(n_copies, relative_sigma=max(scales))
         self.scales = scales
 
-    def propose(self, individual: PolicyIndividual, rng: np.random.Generator,
-                n_copies: int | None = None) -> list[PolicyIndividual]:
-        """Return mutated copies (fitness invalid); ``[]`` when there is no constant."""
-        count = self.n_copies if n_copies is None else n_copies
-        positions = [(t, p) for t, tree in enumerate(individual)
-                     for p, node in enumerate(tree) if isinstance(node, Constant)]
-        if not positions or count < 1:
-            return []
-        values = np.array([individual[t][p].value for t, p in positions])
-        sigmas = np.array([self.scales[i % len(self.scales)] for i in range(count)])[:, None]
-        draws = rng.normal(values, sigmas * np.abs(values), size=(count, len(values)))
-        copies = []
-        for row in draws:
-            copy = individual.copy(keep_fitness=False)
-            for (tree_index, position), value in zip(positions, row):
-                copy[tree_index][position] = Constant(value)
-            copies.append(copy)
-        return copies
+    def copy_sigmas(self, n_copies: int) -> np.ndarray:
+        """Copy i draws with the relative sigma ``scales[i % len(scales)]``."""
+        return np.array([self.scales[i % len(self.scales)] for i in range(n_copies)])[:, None]

@@ -173,6 +173,14 @@ class GaussianConstantMutation(Operator):
         """Same as :meth:`propose` with ``n_copies`` copies."""
         return self.propose(individual, rng)
 
+    def copy_sigmas(self, n_copies: int) -> float | np.ndarray:
+        """Relative standard deviation of the draws: one for all copies, or ``(n_copies, 1)``.
+
+        Subclasses override this to vary the step size between copies (a schedule of
+        scales, say) and inherit everything else.
+        """
+        return self.relative_sigma
+
     def propose(self, individual: PolicyIndividual, rng: np.random.Generator,
                 n_copies: int | None = None) -> list[PolicyIndividual]:
         """Return mutated copies (fitness invalid); ``[]`` when there is no constant."""
@@ -182,7 +190,7 @@ class GaussianConstantMutation(Operator):
         if not positions or count < 1:
             return []
         values = np.array([individual[t][p].value for t, p in positions])
-        draws = rng.normal(values, self.relative_sigma * np.abs(values),
+        draws = rng.normal(values, self.copy_sigmas(count) * np.abs(values),
                            size=(count, len(values)))
         copies = []
         for row in draws:
