@@ -40,6 +40,7 @@ import torch
 from deap import gp
 
 from gprl.cli.bench import LQR_GAIN, balancing_population  # noqa: F401 - shared with `gprl bench`
+from gprl.cli.timers import naive_deap_seconds_per_rollout
 
 from gprl.data import Transitions, collect_transitions
 from gprl.data.start_states import sample_start_states
@@ -144,25 +145,13 @@ def time_population(config, model, starts, primitive_set, population) -> dict:
 
 def time_naive_deap(config, model, starts, primitive_set, population) -> dict:
     """One start state and one model call at a time with ``gp.compile``; scaled to the full size."""
-    sample = population[: config.naive_individuals]
-    rows = starts[: config.naive_start_states]
-    discounts = config.gamma ** np.arange(config.horizon)
-    started = time.perf_counter()
-    for individual in sample:
-        policy = gp.compile(individual[0], primitive_set.pset)
-        for start in rows:
-            state = torch.as_tensor(start, dtype=torch.float32).unsqueeze(0)
-            total = 0.0
-            for step in range(config.horizon):
-                action = float(policy(*state[0].tolist()))
-                state, reward, terminal = model.step(state, torch.tensor([[action]]))
-                total += discounts[step] * float(reward[0])
-                if bool(terminal[0]):  # absorbing: the reward repeats
-                    total += float(reward[0]) * discounts[step + 1 :].sum()
-                    break
-    seconds = time.perf_counter() - started
-    scale = (config.population_size * config.n_start_states) / (len(sample) * len(rows))
-    return {"seconds_per_generation": seconds * scale, "sample_seconds": seconds, "scale": scale}
+    timing = naive_deap_seconds_per_rollout(
+        model, primitive_set, population[: config.naive_individuals], starts[: config.naive_start_states],
+        config.horizon, config.gamma,
+    )
+    n_rollouts = config.population_size * config.n_start_states
+    return {"seconds_per_generation": timing["seconds_per_rollout"] * n_rollouts, "sample_seconds": timing["seconds"],
+            "scale": n_rollouts / (timing["individuals"] * timing["start_states"])}
 
 
 def time_per_individual(config, model, starts, primitive_set, population) -> dict:

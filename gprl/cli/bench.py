@@ -28,7 +28,7 @@ import numpy as np
 import torch
 from deap import gp
 
-from gprl.cli.model_bench import bench_model_step, matmul_gflops, model_step_rows_per_second
+from gprl.cli.timers import bench_model_step, matmul_gflops, model_step_rows_per_second, naive_deap_seconds_per_rollout
 from gprl.data import collect_transitions
 
 logger = logging.getLogger(__name__)
@@ -196,34 +196,13 @@ def _time_balancing(model: Any, search: Any, sizes: dict[str, int], seed: int) -
 
 def _time_naive_deap(model: Any, search: Any, sizes: dict[str, int], population: list[Any] | None = None) -> dict[str, Any]:
     """Seconds per evaluated individual of a plain DEAP evaluation, from a timed sample."""
-    primitive_set = search.primitive_set_
     sample = (population or search.population_)[: sizes["naive_individuals"]]
-    rng = np.random.default_rng(0)
-    starts = np.asarray(model_start_states(search, sizes["naive_start_states"], rng))
-    gamma = search.pareto_front_.fitness_info["gamma"]
-    horizon = search.pareto_front_.fitness_info["horizon"]
-    discounts = gamma ** np.arange(horizon)
-    low, high = float(model.action_low[0]), float(model.action_high[0])
-    started = time.perf_counter()
-    with torch.no_grad():
-        for individual in sample:
-            policy = gp.compile(individual[0], primitive_set.pset)
-            for start in starts:
-                state = torch.as_tensor(start, dtype=torch.float32).unsqueeze(0)
-                total = 0.0
-                for step in range(horizon):
-                    with np.errstate(all="ignore"):
-                        action = float(np.clip(policy(*state[0].tolist()), low, high))
-                    state, reward, terminal = model.step(state, torch.tensor([[action]]))
-                    total += discounts[step] * float(reward[0])
-                    if bool(terminal[0]):  # absorbing: the reward repeats to the horizon
-                        total += float(reward[0]) * discounts[step + 1 :].sum()
-                        break
-    seconds = time.perf_counter() - started
-    per_rollout = seconds / (len(sample) * len(starts))
+    starts = np.asarray(model_start_states(search, sizes["naive_start_states"], np.random.default_rng(0)))
+    scoring = search.pareto_front_.fitness_info
+    timing = naive_deap_seconds_per_rollout(model, search.primitive_set_, sample, starts, scoring["horizon"], scoring["gamma"])
     return {
-        "seconds_per_evaluation": per_rollout * sizes["n_start_states"],
-        "sample": {"individuals": len(sample), "start_states": len(starts), "seconds": seconds},
+        "seconds_per_evaluation": timing["seconds_per_rollout"] * sizes["n_start_states"],
+        "sample": {"individuals": timing["individuals"], "start_states": timing["start_states"], "seconds": timing["seconds"]},
     }
 
 

@@ -11,7 +11,7 @@ activations are ``(n_nets, units, rows)``, so that the first layer is one matrix
 all nets, ``(n_nets * h1, n_in) @ X`` with ``X`` of shape ``(n_in, rows)``, and every
 later layer is one ``torch.bmm`` of ``(n_nets, h_out, h_in) @ (n_nets, h_in, rows)``.
 On a 2-core CPU this was several times faster than separate modules, a row-major batched
-product or block-diagonal weights (measured; see ``gprl.cli.model_bench``).
+product or block-diagonal weights (measured; see ``gprl.cli.timers``).
 
 Further tricks in the kernel, each measured to help:
 

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from change_quality import NoChangeModel, markov_change_scores
-from gprl.cli.model_bench import model_step_rows_per_second
+from gprl.cli.timers import model_step_rows_per_second
 from gprl.data import collect_transitions
 from gprl.envs import make_physics
 from gprl.exceptions import NotFittedError

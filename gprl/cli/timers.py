@@ -1,4 +1,5 @@
-"""Speed benchmarks: matmul peak and world-model steps per second (``gprl bench``).
+"""The timers ``gprl bench`` and ``benchmarks/`` share: matmul peak, world-model steps per
+second, and the naive DEAP evaluation every speed-up is measured against.
 
 Policy search spends most of its time in ``model.step`` on large batches (every policy of a
 generation rolled out from every start state), so the number that matters is rows per
@@ -151,3 +152,38 @@ def _random_batch(model: Any, n_rows: int, rng: np.random.Generator) -> tuple[to
         torch.as_tensor(states, dtype=dtype, device=device),
         torch.as_tensor(actions, dtype=dtype, device=device),
     )
+
+
+def naive_deap_seconds_per_rollout(
+    model: Any, primitive_set: Any, individuals: list[Any], starts: np.ndarray, horizon: int, gamma: float
+) -> dict[str, Any]:
+    """Seconds per rollout of the naive DEAP approach, from a timed sample.
+
+    ``deap.gp.compile`` per tree, then one start state and one model call at a time, the
+    action clipped to the model's bounds and an absorbing state's reward repeated to the
+    horizon: what a straightforward DEAP program does, and the reference for gprl's speed-up.
+    """
+    from deap import gp
+
+    discounts = gamma ** np.arange(horizon)
+    low, high = float(model.action_low[0]), float(model.action_high[0])
+    started = time.perf_counter()
+    with torch.no_grad():
+        for individual in individuals:
+            policy = gp.compile(individual[0], primitive_set.pset)
+            for start in starts:
+                state = torch.as_tensor(start, dtype=torch.float32).unsqueeze(0)
+                total = 0.0
+                for step in range(horizon):
+                    with np.errstate(all="ignore"):
+                        action = float(np.clip(policy(*state[0].tolist()), low, high))
+                    state, reward, terminal = model.step(state, torch.tensor([[action]]))
+                    total += discounts[step] * float(reward[0])
+                    if bool(terminal[0]):  # absorbing: the reward repeats to the horizon
+                        total += float(reward[0]) * discounts[step + 1 :].sum()
+                        break
+    seconds = time.perf_counter() - started
+    n_rollouts = len(individuals) * len(starts)
+    return {"seconds_per_rollout": seconds / n_rollouts, "individuals": len(individuals),
+            "start_states": len(starts), "seconds": seconds}
+
