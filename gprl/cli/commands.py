@@ -13,7 +13,7 @@ import pandas as pd
 
 import gprl
 from gprl.cli.main import given
-from gprl.envs.registry import get_benchmark
+from gprl.envs.registry import Benchmark, get_benchmark
 
 
 def collect(arguments: argparse.Namespace) -> int:
@@ -47,7 +47,7 @@ def fit(arguments: argparse.Namespace) -> int:
     from gprl.models import make, model_class
 
     data = gprl.Transitions.load(arguments.data)
-    benchmark = get_benchmark(data.benchmark) if data.benchmark is not None else None
+    benchmark = _known_benchmark(data.benchmark)
     name = arguments.world_model or (benchmark.world_model if benchmark else "mlp")
     reward = arguments.reward or ("known" if benchmark is not None and benchmark.reward == "known" else "learned")
     wanted = {"seed": arguments.seed, "progress": _progress(arguments), "reward": reward,
@@ -111,7 +111,9 @@ def evaluate(arguments: argparse.Namespace) -> int:
     else:
         env = get_benchmark(env, allow_import=True)
     transitions = gprl.Transitions.load(arguments.data) if arguments.data else None
-    gamma = arguments.gamma if arguments.gamma is not None else front.fitness_info.get("gamma") if env.kind == "gymnasium" else None
+    gamma = arguments.gamma
+    if gamma is None and env.kind == "gymnasium":  # gprl cannot know its discount: the search's
+        gamma = front.fitness_info.get("gamma")
     scores = gprl.evaluate(
         front,
         env,
@@ -136,6 +138,21 @@ def bench(arguments: argparse.Namespace) -> int:
     for record in run_benchmarks(quick=arguments.quick, seed=arguments.seed, **options):
         print(json.dumps(record), flush=True)
     return 0
+
+
+def _known_benchmark(name: str | None) -> Benchmark | None:
+    """The registry entry of a data file's benchmark, or None where this process does not know it.
+
+    Data from an env of the user's own package name an id that a fresh process has not
+    registered (nothing a file names is imported); a world model then learns the reward.
+    """
+    if name is None:
+        return None
+    try:
+        return get_benchmark(name)
+    except LookupError:
+        print(f"note: {name!r} is not registered in this process; reward and terminal are learned from the data.")
+        return None
 
 
 def _progress(arguments: argparse.Namespace) -> bool | None:
