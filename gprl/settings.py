@@ -124,10 +124,12 @@ _SMOKE = {"n_transitions": 1000, "hidden_sizes": (8,), "max_epochs": 10, "popula
 _TABLE: dict[tuple[str, str], dict[str, Any]] = {
     ("gprl/MountainCar-v0", "smoke"): {**_SMOKE, "horizon": 50},
     ("gprl/MountainCar-v0", "quick"): {"population_size": 100, "n_generations": 40, "n_start_states": 1000},
-    ("gprl/MountainCar-v0", "paper"): {"population_size": 100, "n_generations": 200, "n_start_states": 1000},
+    # Table 2 ("Population/generations/training states for GPRL"): MC 100/1,000/1,000.
+    ("gprl/MountainCar-v0", "paper"): {"population_size": 100, "n_generations": 1000, "n_start_states": 1000},
     ("gprl/CartPole-v0", "smoke"): {**_SMOKE, "horizon": 30, "start_states": "data"},
     ("gprl/CartPole-v0", "quick"): {"population_size": 200, "n_generations": 30, "n_start_states": 300,
                                     "start_states": "data"},
+    # Table 2: CPB 1,000/1,000/1,000.
     ("gprl/CartPole-v0", "paper"): {"population_size": 1000, "n_generations": 1000, "n_start_states": 1000,
                                     "start_states": "data"},
     ("gprl/IndustrialBenchmark-v0", "smoke"): {"n_transitions": 3000, "max_epochs": 2, "population_size": 10,
@@ -136,8 +138,9 @@ _TABLE: dict[tuple[str, str], dict[str, Any]] = {
     ("gprl/IndustrialBenchmark-v0", "quick"): {"population_size": 30, "n_generations": 5, "n_start_states": 50,
                                                "start_states": "data", "n_eval_start_states": 10,
                                                "n_transitions": 20_000, "world_model": "recurrent"},
+    # Table 2: IB 1,000/1,000/100.
     ("gprl/IndustrialBenchmark-v0", "paper"): {"population_size": 1000, "n_generations": 1000,
-                                               "n_start_states": 1000, "start_states": "data",
+                                               "n_start_states": 100, "start_states": "data",
                                                "n_eval_start_states": 100, "world_model": "recurrent"},
 }
 
