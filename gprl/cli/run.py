@@ -80,13 +80,15 @@ def run_pipeline(
     """Run (or resume) the whole GPRL pipeline into ``directory``."""
     started = time.perf_counter()
     directory = Path(directory)
+    benchmark = get_benchmark(settings.benchmark)
+    benchmark.checked_horizon(settings.horizon)  # an env without T or γ fails here, before any work
+    benchmark.checked_gamma(settings.gamma)
     if resume:
         settings = _resume_settings(directory, settings)
     elif (directory / "checkpoint.json").exists():
         raise ValueError(f"{directory} already holds a run; pass --resume to continue it or --out for a new one.")
     directory.mkdir(parents=True, exist_ok=True)
     write_json_atomically(directory / "config.json", settings.to_dict())
-    benchmark = get_benchmark(settings.benchmark)
 
     data = _data(settings, directory, data_path, resume, progress)
     model = _model(settings, directory, data, model_path, resume, progress)

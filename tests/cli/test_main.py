@@ -139,6 +139,12 @@ def test_a_front_naming_a_module_never_imports_it(tmp_path, capsys, monkeypatch)
     assert not (tmp_path / "pwned").exists()
 
 
+def test_a_gymnasium_env_without_a_discount_is_refused_before_any_work(tmp_path, capsys):
+    assert main(["run", "Pendulum-v1", "--scale", "smoke", "--out", str(tmp_path / "run"), "--no-progress"]) == 2
+    assert "--gamma" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()
+
+
 def test_evaluate_refuses_to_write_the_scores_over_the_front(tmp_path, capsys):
     out = tmp_path / "run"
     main(["run", "mountain-car", "--scale", "smoke", "--out", str(out), "--no-progress"])
