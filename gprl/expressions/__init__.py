@@ -17,7 +17,7 @@ from gprl.expressions.functions import (
     pdiv,
     protected_division,
 )
-from gprl.expressions.grammar import parse_expression
+from gprl.expressions.grammar import node_counts, parse_expression
 from gprl.expressions.names import (
     FUNCTION_NAMES,
     is_valid_variable_name,
@@ -36,6 +36,7 @@ __all__ = [
     "is_valid_variable_name",
     "ite",
     "lagged_variable_names",
+    "node_counts",
     "parse_expression",
     "pdiv",
     "protected_division",

@@ -22,6 +22,7 @@ and the length and nesting of the text are limited, so no input can exhaust the 
 from __future__ import annotations
 
 import re
+from collections import Counter
 from collections.abc import Sequence
 from typing import Any
 
@@ -41,7 +42,7 @@ from gprl.expressions.names import (
     variable_symbol,
 )
 
-__all__ = ["parse_expression"]
+__all__ = ["node_counts", "parse_expression"]
 
 _FUNCTION_ARITY = {"tanh": 1, "abs": 1, "if": 3}
 _MAX_NESTING = 100
@@ -95,6 +96,8 @@ class _Parser:
         self.tokens = self._tokenize(text)
         self.index = 0
         self.depth = 0
+        # Nodes of the text as written, by complexity-table key ("+", "variable", ...).
+        self.counts: Counter[str] = Counter()
 
     # ---- errors and tokens
 
@@ -189,6 +192,7 @@ class _Parser:
         operands = [self.as_boolean(value, is_boolean, start)]
         while self.peek().kind == "name" and self.peek().text == "or":
             self.advance()
+            self.counts["or"] += 1
             operand_token = self.peek()
             operand, operand_is_boolean = self.and_expression()
             operands.append(self.as_boolean(operand, operand_is_boolean, operand_token))
@@ -202,6 +206,7 @@ class _Parser:
         operands = [self.as_boolean(value, is_boolean, start)]
         while self.peek().kind == "name" and self.peek().text == "and":
             self.advance()
+            self.counts["and"] += 1
             operand_token = self.peek()
             operand, operand_is_boolean = self.comparison()
             operands.append(self.as_boolean(operand, operand_is_boolean, operand_token))
@@ -213,6 +218,7 @@ class _Parser:
         if token.kind != "operator" or token.text not in "<>":
             return left, left_is_boolean
         self.advance()
+        self.counts[token.text] += 1
         right, right_is_boolean = self.sum()
         after = self.peek()
         if after.kind == "operator" and after.text in "<>":
@@ -229,6 +235,7 @@ class _Parser:
         value, is_boolean = self.term()
         while self.peek().kind == "operator" and self.peek().text in "+-":
             operator = self.advance().text
+            self.counts[operator] += 1
             right, right_is_boolean = self.term()
             left = self.as_number(value, is_boolean)
             right = self.as_number(right, right_is_boolean)
@@ -239,6 +246,7 @@ class _Parser:
         value, is_boolean = self.unary()
         while self.peek().kind == "operator" and self.peek().text in "*/":
             operator = self.advance().text
+            self.counts[operator] += 1
             right, right_is_boolean = self.unary()
             left = self.as_number(value, is_boolean)
             right = self.as_number(right, right_is_boolean)
@@ -253,12 +261,16 @@ class _Parser:
             self.nested(token)
             operand, is_boolean = self.unary()
             self.depth -= 1
+            if not isinstance(operand, sympy.Number):  # -x is x times the constant -1
+                self.counts["*"] += 1
+                self.counts["constant"] += 1
             return -self.as_number(operand, is_boolean), False
         return self.atom()
 
     def atom(self) -> tuple[Any, bool]:
         token = self.advance()
         if token.kind == "number":
+            self.counts["constant"] += 1
             return self.number(token), False
         if token.kind == "operator" and token.text == "(":
             self.nested(token)
@@ -285,8 +297,10 @@ class _Parser:
     def name(self, token: _Token) -> tuple[Any, bool]:
         text = token.text
         if text == "True":
+            self.counts["true"] += 1
             return sympy.true, True
         if text == "False":
+            self.counts["false"] += 1
             return sympy.false, True
         is_call = self.peek().kind == "operator" and self.peek().text == "("
         if text in _FUNCTION_ARITY:
@@ -302,6 +316,7 @@ class _Parser:
             raise self.error(f"{text!r} needs a boolean on its left", token.position)
         if text not in self.variables:
             raise self.error(f"unknown name {text!r}", token.position, self.variable_hint())
+        self.counts["variable"] += 1
         return self.variables[text], False
 
     def variable_hint(self) -> str:
@@ -322,6 +337,7 @@ class _Parser:
             arguments.append(self.or_expression())
         self.expect(")")
         self.depth -= 1
+        self.counts[token.text] += 1
         arity = _FUNCTION_ARITY[token.text]
         if len(arguments) != arity:
             raise self.error(
@@ -363,6 +379,40 @@ def parse_expression(
             position.
         TypeError: if ``text`` is not a string.
     """
+    return _parse(_checked_parser(text, variables, division_epsilon))
+
+
+def node_counts(
+    text: str,
+    variables: Sequence[str],
+    *,
+    division_epsilon: float = DEFAULT_DIVISION_EPSILON,
+) -> Counter[str]:
+    """How often each complexity-table key occurs in ``text`` as written.
+
+    The keys are those of the complexity table (``"+"``, ``"-"``, ``"*"``, ``"/"``, ``"and"``,
+    ``"or"``, ``">"``, ``"<"``, ``"tanh"``, ``"abs"``, ``"if"``, ``"variable"``,
+    ``"constant"``, ``"true"``, ``"false"``). A unary minus of a number is part of that
+    number; of anything else it counts as a multiplication by the constant −1. Parentheses
+    count nothing. Weighing these counts gives the complexity of exactly the printed text.
+
+    Raises:
+        ValueError, TypeError: as :func:`parse_expression`.
+    """
+    parser = _checked_parser(text, variables, division_epsilon)
+    _parse(parser)
+    return parser.counts
+
+
+def _parse(parser: _Parser) -> sympy.Expr:
+    try:
+        return parser.parse()
+    except RecursionError:
+        raise ValueError(f"invalid expression {_shorten(parser.text)!r}: too deeply nested to parse.") from None
+
+
+def _checked_parser(text: str, variables: Sequence[str], division_epsilon: float) -> _Parser:
+    """A parser of ``text`` once the text's length and the variable names are checked."""
     if not isinstance(text, str):
         raise TypeError(f"an expression must be a string, got {type(text).__name__}: {text!r}.")
     if len(text) > _MAX_LENGTH:
@@ -373,10 +423,5 @@ def parse_expression(
                 f"variable name {name!r} cannot appear in an expression: names are identifiers "
                 f"that are not keywords or one of {', '.join(sorted(RESERVED_WORDS))}."
             )
-    try:
-        return _Parser(text, variables, division_epsilon).parse()
-    except RecursionError:
-        raise ValueError(
-            f"invalid expression {_shorten(text)!r}: too deeply nested to parse."
-        ) from None
+    return _Parser(text, variables, division_epsilon)
 

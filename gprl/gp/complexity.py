@@ -9,12 +9,13 @@ size and complexity; every operator's output respects it (bloat control).
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from deap import gp
 
+from gprl.expressions import node_counts
 from gprl.gp.primitive import Constant
 
 if TYPE_CHECKING:
@@ -28,6 +29,7 @@ __all__ = [
     "as_complexity_weights",
     "individual_complexity",
     "node_weight_key",
+    "text_complexity",
     "tree_complexity",
     "within_limits",
 ]
@@ -172,6 +174,21 @@ def as_complexity_weights(weights: Mapping[str, float] | None) -> ComplexityWeig
         return ComplexityWeights(weights)
     raise TypeError(f"complexity weights must be a mapping such as ComplexityWeights(), got "
                     f"{type(weights).__name__} {weights!r}.")
+
+
+def text_complexity(texts: Sequence[str], variables: Sequence[str],
+                    weights: Mapping[str, float] | None = None) -> float:
+    """The complexity of expressions exactly as printed: their front-format nodes, weighed.
+
+    A front lists this for every entry, so the complexity an expert reads next to an
+    equation is the equation's own, not that of the (unsimplified) tree it came from.
+    """
+    table = as_complexity_weights(weights)
+    total: float = 0
+    for text in texts:
+        for key, count in node_counts(text, variables).items():
+            total += table[key] * count
+    return total
 
 
 def tree_complexity(tree: gp.PrimitiveTree,

@@ -14,7 +14,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -24,7 +24,7 @@ from gprl.atomic import write_json_atomically
 from gprl.data.start_states import sample_start_states
 from gprl.front import FrontEntry, ParetoFront
 from gprl.gp.cache_key import SimplifiedKey
-from gprl.gp.complexity import ComplexityWeights, TreeLimits, individual_complexity
+from gprl.gp.complexity import ComplexityWeights, TreeLimits, individual_complexity, text_complexity
 from gprl.gp.hall_of_fame import ParetoHallOfFame
 from gprl.gp.individual import PolicyIndividual, fitness_value, tree_from_prefix_string
 from gprl.gp.operators import NewRandom
@@ -200,6 +200,9 @@ class SearchRun:
         improved = [
             operators.mutation.select_improvement(original, copies).copy() for original, copies in zip(originals, proposals)
         ]
+        # Everyone entering the population is a candidate at its own complexity, also those that
+        # kept a fitness (cancelled copies, whose actions provably did not change, and survivors).
+        self._offer(offspring + improved)
         return offspring + improved + fresh
 
     def _evaluate(self, individuals: Sequence[PolicyIndividual]) -> None:
@@ -210,8 +213,11 @@ class SearchRun:
         values = self.fitness(pending)
         for individual, value in zip(pending, values):
             individual.fitness.values = (float(value),)
-        complexities = [individual_complexity(individual, self.weights) for individual in pending]
-        self.hall_of_fame.update(pending, complexities)
+        self._offer(pending)
+
+    def _offer(self, individuals: Sequence[PolicyIndividual]) -> None:
+        complexities = [individual_complexity(individual, self.weights) for individual in individuals]
+        self.hall_of_fame.update(individuals, complexities)
 
     def _finish_generation(self, started: float) -> GenerationRecord:
         stats = self.fitness.stats
@@ -305,11 +311,12 @@ class SearchRun:
             "history": self.history,
             "action_names": tuple(self.model.action_names),
         }
-        entries = [
-            FrontEntry(entry.complexity, entry.model_return,
-                       Policy.from_tree(list(entry.trees), self.primitive_set, **policy_options), entry.trees)
-            for entry in self.hall_of_fame.front()
-        ]
+        entries = printed_front(
+            (FrontEntry(complexity, fitness, Policy.from_tree(list(individual), self.primitive_set, **policy_options),
+                        tuple(individual))
+             for complexity, fitness, individual in self.hall_of_fame.entries()),
+            self.weights,
+        )
         return ParetoFront(
             tuple(entries),
             benchmark=getattr(self.transitions, "benchmark", None),
@@ -330,6 +337,32 @@ class SearchRun:
                 "per_step": self.per_step,
             },
         )
+
+
+def printed_front(entries: Iterable[FrontEntry], weights: ComplexityWeights) -> list[FrontEntry]:
+    """The non-dominated entries, each at the complexity of the expression it prints.
+
+    The hall of fame keys individuals by their trees' complexity; the printed (simplified)
+    expression can be simpler (``69.51*rho_dot - 1`` from a larger tree). Entries are moved to
+    their printed complexity, the fittest per level kept (the first, from the simpler tree, of
+    equals), and an entry kept only if it beats every simpler one. Expressions outside the
+    front-format grammar (user primitives) keep their trees' complexity.
+    """
+    best: dict[float, FrontEntry] = {}
+    for entry in entries:
+        try:
+            complexity = text_complexity(entry.policy.expression_strings, entry.policy.variable_names, weights)
+        except ValueError:
+            complexity = entry.complexity
+        current = best.get(complexity)
+        if current is None or entry.model_return > current.model_return:
+            best[complexity] = FrontEntry(complexity, entry.model_return, entry.policy, entry.trees)
+    front, best_return = [], -math.inf
+    for complexity in sorted(best):
+        if best[complexity].model_return > best_return:
+            best_return = best[complexity].model_return
+            front.append(best[complexity])
+    return front
 
 
 def normalization_for(

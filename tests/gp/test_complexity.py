@@ -9,6 +9,7 @@ import pytest
 import sympy
 
 from gprl.gp.complexity import (
+    text_complexity,
     ComplexityWeights,
     TreeLimits,
     individual_complexity,
@@ -113,3 +114,27 @@ def test_limits_for_nodes_and_complexity_are_for_the_whole_policy():
 def test_invalid_limits_are_refused():
     with pytest.raises(ValueError, match="max_nodes must be an int >= 1, got 0"):
         TreeLimits(max_nodes=0)
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [("theta", 1), ("-3.5", 1), ("-theta", 3), ("theta - 3", 3), ("3.1*theta + 0.4*rho", 7),
+     # if 5, > 4, and 4, < 4, tanh 4, / 2, four variables and three numbers 1 each
+     ("if(theta > 0 and rho < 1, tanh(theta / rho), -0.25)", 5 + 4 + 4 + 4 + 4 + 2 + 4 + 3),
+     ("abs(-(theta))", 4 + 3), ("True", 1)],
+    ids=["variable", "negative-number", "unary-minus", "difference", "linear", "if", "nested-minus", "boolean"],
+)
+def test_text_complexity_weighs_the_expression_as_printed(text, expected):
+    assert text_complexity([text], ("theta", "rho")) == expected
+
+
+def test_text_complexity_of_a_tree_printed_node_for_node_is_the_trees():
+    from gprl.gp.individual import tree_to_text
+    from gprl.gp.init import grow_tree
+
+    primitive_set = default_primitive_set(("theta", "rho"))
+    rng = np.random.default_rng(7)
+    for _ in range(1000):
+        random_tree = grow_tree(primitive_set, rng, int(rng.integers(1, 6)))
+        text = tree_to_text(random_tree, primitive_set)
+        assert text_complexity([text], primitive_set.variable_names) == tree_complexity(random_tree), text
