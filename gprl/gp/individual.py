@@ -12,6 +12,8 @@ form (``theta + -1.5``) written by :func:`tree_to_text`.
 
 from __future__ import annotations
 
+import math
+
 import re
 from collections.abc import Iterable, Iterator
 from typing import TYPE_CHECKING, Any
@@ -56,6 +58,13 @@ class PolicyIndividual(list):
         if keep_fitness and self.fitness.valid:
             clone.fitness.values = self.fitness.values
         return clone
+
+    @property
+    def tournament_key(self) -> float:
+        """What a tournament compares (``deap.tools.selTournament(fit_attr=...)``): the
+        fitness, with NaN below everything so that a broken policy never wins."""
+        value = fitness_value(self)
+        return -math.inf if math.isnan(value) else value
 
     def __deepcopy__(self, memo: dict) -> PolicyIndividual:
         return self.copy()

@@ -3,8 +3,13 @@
 Each operator is an :class:`Operator` with a ``name`` (its entry-point name in the
 ``gprl.operators`` group) and a ``__call__`` that takes ``rng`` explicitly, so a run is
 reproducible from its seed and can be checkpointed with the generator's state. Plugins
-subclass these classes. DEAP's own ``gp`` operators draw from the global ``random`` module,
-so none of them is used here.
+subclass these classes.
+
+Selection and crossover are DEAP's own (``deap.tools.selTournament`` and
+``deap.gp.cxOnePoint``). They draw from Python's global ``random`` module, so each call runs
+inside :func:`python_random_from`: the global state is seeded from the run's generator for
+the call and the caller's state put back afterwards. A run stays reproducible from its seed,
+and a checkpoint needs only the generator's state.
 
 Every operator returns new individuals and never changes its inputs: a changed policy has
 an invalid fitness (it must be evaluated), an unchanged copy keeps its fitness.
@@ -12,11 +17,13 @@ an invalid fitness (it must be evaluated), an unchanged copy keeps its fitness.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+import random
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from typing import ClassVar
 
 import numpy as np
-from deap import gp
+from deap import gp, tools
 
 from gprl.gp.complexity import TreeLimits, within_limits
 from gprl.gp.individual import PolicyIndividual, copy_tree, fitness_value
@@ -44,10 +51,27 @@ class Operator:
         return f"{type(self).__name__}({parameters})"
 
 
-class TournamentSelection(Operator):
-    """Select individuals by tournaments: the fittest of ``size`` distinct random entrants.
+@contextmanager
+def python_random_from(rng: np.random.Generator) -> Iterator[None]:
+    """Seed Python's global ``random`` from ``rng`` for one DEAP call, then restore it.
 
-    A policy whose fitness is NaN loses against every other entrant.
+    DEAP's operators take no generator; this gives each call a state drawn from the run's
+    own generator (one draw per call), so DEAP's choices follow the run's seed, and leaves
+    whatever state the caller had in ``random`` untouched.
+    """
+    saved = random.getstate()
+    random.seed(int(rng.integers(2**63)))
+    try:
+        yield
+    finally:
+        random.setstate(saved)
+
+
+class TournamentSelection(Operator):
+    """Select individuals by tournaments of ``size``: ``deap.tools.selTournament``.
+
+    As in DEAP, the entrants of a tournament are drawn with replacement (gprl's own version
+    drew distinct entrants). A policy whose fitness is NaN loses against every other entrant.
     """
 
     name = "tournament"
@@ -68,23 +92,19 @@ class TournamentSelection(Operator):
             raise ValueError("cannot select from an empty population.")
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0:
             raise ValueError(f"k must be an int >= 0, got {k!r}.")
-        fitnesses = np.array([fitness_value(individual) for individual in individuals])
-        fitnesses = np.where(np.isnan(fitnesses), -np.inf, fitnesses)
-        entrants = min(self.size, len(individuals))
-        winners = []
-        for _ in range(k):
-            drawn = rng.choice(len(individuals), size=entrants, replace=False)
-            winners.append(individuals[drawn[np.argmax(fitnesses[drawn])]])
-        return winners
+        for individual in individuals:
+            fitness_value(individual)  # refuses unevaluated individuals, naming them
+        with python_random_from(rng):
+            return tools.selTournament(list(individuals), int(k), tournsize=self.size, fit_attr="tournament_key")
 
 
 class SubtreeCrossover(Operator):
-    """Typed one-point subtree crossover on one action tree, within size limits.
+    """Typed one-point subtree crossover on one action tree (``deap.gp.cxOnePoint``), within limits.
 
-    One tree index is drawn (the same for both parents, since trees are per action); a
-    crossover point is drawn in the first parent's tree among the nodes whose type also
-    occurs in the second parent's tree, then a point of that type in the second; the
-    subtrees are swapped. The root is a crossover point only for single-node trees. A child
+    One tree index is drawn (the same for both parents, since trees are per action); DEAP
+    then swaps two subtrees of a type both trees hold, the roots excluded. As in DEAP, a
+    single-node tree takes no part in crossover (gprl's own version swapped whole one-node
+    trees), and the children are then copies of their parents with their fitness. A child
     that breaks ``limits`` is replaced by a copy of its parent.
     """
 
@@ -116,28 +136,15 @@ class SubtreeCrossover(Operator):
         return children[0], children[1]
 
 
-def _crossover_points(tree: gp.PrimitiveTree) -> dict[type, list[int]]:
-    points: dict[type, list[int]] = {}
-    for position in range(1, len(tree)) if len(tree) > 1 else (0,):
-        points.setdefault(tree[position].ret, []).append(position)
-    return points
-
-
 def swap_subtrees(tree1: gp.PrimitiveTree, tree2: gp.PrimitiveTree,
                   rng: np.random.Generator) -> tuple[gp.PrimitiveTree, gp.PrimitiveTree] | None:
-    """Swap random subtrees of equal type; return the two new trees (None: no common type)."""
-    points1, points2 = _crossover_points(tree1), _crossover_points(tree2)
-    candidates = [p for type_, ps in points1.items() if type_ in points2 for p in ps]
-    if not candidates:
+    """DEAP's one-point crossover on copies; None when DEAP changed nothing (no common type)."""
+    child1, child2 = copy_tree(tree1), copy_tree(tree2)
+    with python_random_from(rng):
+        gp.cxOnePoint(child1, child2)
+    if str(child1) == str(tree1) and str(child2) == str(tree2):
         return None
-    candidates.sort()
-    position1 = candidates[rng.integers(len(candidates))]
-    matching = points2[tree1[position1].ret]
-    position2 = matching[rng.integers(len(matching))]
-    slice1, slice2 = tree1.searchSubtree(position1), tree2.searchSubtree(position2)
-    new1 = gp.PrimitiveTree([*tree1[:slice1.start], *tree2[slice2], *tree1[slice1.stop:]])
-    new2 = gp.PrimitiveTree([*tree2[:slice2.start], *tree1[slice1], *tree2[slice2.stop:]])
-    return copy_tree(new1), copy_tree(new2)
+    return child1, child2
 
 
 class Reproduction(Operator):

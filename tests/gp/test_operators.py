@@ -48,15 +48,15 @@ def population_with_fitnesses(fitnesses):
 
 def test_tournament_returns_the_best_of_its_entrants():
     population = population_with_fitnesses(range(10))
-    winners = TournamentSelection(size=3)(population, 2000, np.random.default_rng(0))
-    won = {w.fitness.values[0] for w in winners}
-    assert won <= set(range(2, 10))  # the two worst can never be best of three distinct
-    assert 9 in won and 2 in won
+    winners = [w.fitness.values[0] for w in TournamentSelection(size=3)(population, 4000, np.random.default_rng(0))]
+    # DEAP draws entrants with replacement: fitness f wins with ((f+1)^3 - f^3) / 1000.
+    assert winners.count(9) / len(winners) == pytest.approx(0.271, abs=0.03)
+    assert winners.count(0) / len(winners) < 0.005
 
 
-def test_tournament_over_the_whole_population_picks_the_best():
+def test_a_large_tournament_almost_always_picks_the_best():
     population = population_with_fitnesses([3.0, -1.0, 7.0])
-    winners = TournamentSelection(size=3)(population, 20, np.random.default_rng(1))
+    winners = TournamentSelection(size=30)(population, 20, np.random.default_rng(1))
     assert all(w is population[2] for w in winners)
 
 
@@ -70,8 +70,21 @@ def test_tournament_is_reproducible_from_the_seed():
 
 def test_tournament_never_prefers_nan_fitness():
     population = population_with_fitnesses([float("nan"), -5.0])
-    winners = TournamentSelection(size=2)(population, 10, np.random.default_rng(0))
-    assert all(w is population[1] for w in winners)
+    winners = TournamentSelection(size=30)(population, 10, np.random.default_rng(0))
+    assert all(w is population[1] for w in winners)  # NaN wins only a tournament of itself alone
+
+
+def test_deap_draws_follow_the_run_generator_and_leave_pythons_random_alone():
+    import random
+
+    population = population_with_fitnesses(np.random.default_rng(0).normal(size=30))
+    random.seed(123)
+    expected_next = random.random()
+    random.seed(123)
+    first = TournamentSelection()(population, 50, np.random.default_rng(5))
+    assert random.random() == expected_next  # the caller's state of random is untouched
+    random.seed(999)  # and a different global state changes nothing
+    assert [id(w) for w in TournamentSelection()(population, 50, np.random.default_rng(5))] == [id(w) for w in first]
 
 
 def test_tournament_refuses_unevaluated_individuals():
