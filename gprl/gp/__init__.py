@@ -26,6 +26,7 @@ from gprl.gp.operators import (
     Reproduction,
     SubtreeCrossover,
     TournamentSelection,
+    python_random_from,
 )
 from gprl.gp.hall_of_fame import HallOfFameEntry, ParetoHallOfFame
 from gprl.gp.primitive import Constant, Primitive
@@ -73,5 +74,6 @@ __all__ = [
     "tree_complexity",
     "tree_from_prefix_string",
     "tree_to_text",
+    "python_random_from",
     "within_limits",
 ]
