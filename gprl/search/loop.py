@@ -195,14 +195,16 @@ class SearchRun:
         originals = select(self.population, counts["mutation"], rng)
         proposals = [operators.mutation(original, rng) for original in originals]
         fresh = [self.new_random(self.primitive_set, rng, self.n_actions) for _ in range(counts["new_random"])]
+        # Offspring that kept a fitness (cancelled copies, whose actions provably did not change;
+        # reproduced ones) are candidates at their own, possibly lower, complexity too. The
+        # evaluated ones are offered by _evaluate; mutation survivors are copies of candidates.
+        kept = [individual for individual in offspring if individual.fitness.valid]
         # One batched evaluation for everything new, mutation proposals included.
         self._evaluate(offspring + [copy for copies in proposals for copy in copies] + fresh)
+        self._offer(kept)
         improved = [
             operators.mutation.select_improvement(original, copies).copy() for original, copies in zip(originals, proposals)
         ]
-        # Everyone entering the population is a candidate at its own complexity, also those that
-        # kept a fitness (cancelled copies, whose actions provably did not change, and survivors).
-        self._offer(offspring + improved)
         return offspring + improved + fresh
 
     def _evaluate(self, individuals: Sequence[PolicyIndividual]) -> None:
