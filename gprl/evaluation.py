@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -24,16 +23,11 @@ import pandas as pd
 
 from gprl.data.start_states import START_STATE_PROTOCOLS, sample_start_states
 from gprl.envs.registry import Benchmark, get_benchmark
+from gprl.front import FrontEntry, ParetoFront
+from gprl.policy import Policy
 from gprl.progress import ProgressBar
 
 logger = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True)
-class _Scored:
-    complexity: float
-    model_return: float
-    policy: Any
 
 
 def evaluate(
@@ -95,7 +89,7 @@ def evaluate(
 
 def _score(
     benchmark: Benchmark,
-    entries: Sequence[_Scored],
+    entries: Sequence[FrontEntry],
     protocol: str,
     transitions: Any,
     n: int,
@@ -116,7 +110,8 @@ def _score(
         return _evaluate_gymnasium(benchmark, entries, n, rng, benchmark.checked_horizon(horizon),
                                    benchmark.checked_gamma(gamma), kwargs, progress)
     physics = benchmark.make_physics(**kwargs)
-    starts = _start_states(physics, protocol, transitions, n, rng)
+    # The search's sampler, so "data" means distinct data states here as on the model.
+    starts = sample_start_states(protocol, n=n, rng=rng, physics=physics, transitions=transitions, history=0)
     scores = []
     for entry in _progress(entries, progress, benchmark.name):
         returns, absorbed = rollout_returns(physics, entry.policy, starts, horizon or physics.horizon,
@@ -142,14 +137,9 @@ def rollout_returns(
     return returns, absorbed
 
 
-def _start_states(physics: Any, protocol: str, transitions: Any | None, n: int, rng: np.random.Generator) -> np.ndarray:
-    # The search's sampler, so "data" means distinct data states here as on the model.
-    return sample_start_states(protocol, n=n, rng=rng, physics=physics, transitions=transitions, history=0)
-
-
 def _evaluate_gymnasium(
     benchmark: Benchmark,
-    entries: Sequence[_Scored],
+    entries: Sequence[FrontEntry],
     n: int,
     rng: np.random.Generator,
     horizon: int,
@@ -188,7 +178,7 @@ def _episode_return(env: Any, policy: Any, seed: int, horizon: int, gamma: float
 
 
 def _evaluate_industrial_benchmark(
-    entries: Sequence[_Scored],
+    entries: Sequence[FrontEntry],
     n_start_states: int,
     rng: np.random.Generator,
     horizon: int,
@@ -208,13 +198,10 @@ def _evaluate_industrial_benchmark(
     return scores
 
 
-def _entries(front: Any) -> list[_Scored]:
+def _entries(front: Any) -> list[FrontEntry]:
     """The front's entries, or a single policy as one entry of unknown complexity."""
-    from gprl.front import ParetoFront
-    from gprl.policy import Policy
-
     if isinstance(front, Policy):
-        return [_Scored(float("nan"), float("nan"), front)]
+        return [FrontEntry(float("nan"), float("nan"), front)]
     if not isinstance(front, ParetoFront):
         raise TypeError(
             f"evaluate() takes a ParetoFront (search.pareto_front_ or gprl.load_front(path)) or a "
@@ -222,7 +209,7 @@ def _entries(front: Any) -> list[_Scored]:
         )
     if not len(front):
         raise ValueError("the front has no entries to evaluate.")
-    return [_Scored(entry.complexity, float(entry.model_return), entry.policy) for entry in front]
+    return list(front)
 
 
 def _progress(items: Sequence[Any], enabled: bool | None, description: str) -> Iterable[Any]:
