@@ -13,7 +13,7 @@ import pandas as pd
 
 import gprl
 from gprl.cli.main import given
-from gprl.envs.registry import Benchmark, get_benchmark
+from gprl.envs.registry import get_benchmark
 
 
 def collect(arguments: argparse.Namespace) -> int:
@@ -44,19 +44,20 @@ def collect(arguments: argparse.Namespace) -> int:
 def fit(arguments: argparse.Namespace) -> int:
     """``gprl fit DATA``: train a world model, save it and print its generalisation errors."""
     from gprl.cli.reports import model_report
+    from gprl.cli.run import known_benchmark, world_model_options
     from gprl.models import make, model_class
 
     data = gprl.Transitions.load(arguments.data)
-    benchmark = _known_benchmark(data.benchmark)
+    benchmark = known_benchmark(data.benchmark)
+    if data.benchmark is not None and benchmark is None:
+        print(f"note: {data.benchmark!r} is not registered in this process; reward and terminal are learned from the data.")
     name = arguments.world_model or (benchmark.world_model if benchmark else "mlp")
-    reward = arguments.reward or ("known" if benchmark is not None and benchmark.reward == "known" else "learned")
-    wanted = {"seed": arguments.seed, "progress": _progress(arguments), "reward": reward,
-              "max_epochs": arguments.max_epochs}
     accepted = inspect.signature(model_class(name)).parameters
     for flag, key in (("--reward", "reward"), ("--max-epochs", "max_epochs")):
         if getattr(arguments, key) is not None and key not in accepted:
             raise ValueError(f"the {name} world model has no {key} setting; drop {flag}.")
-    options = {key: value for key, value in wanted.items() if key in accepted and value is not None}
+    given_options = {"seed": arguments.seed, "reward": arguments.reward, "max_epochs": arguments.max_epochs}
+    options = world_model_options(name, data, given_options, progress=_progress(arguments))
     model = make(name, **options)
     started = time.perf_counter()
     model.fit(data)
@@ -138,21 +139,6 @@ def bench(arguments: argparse.Namespace) -> int:
     for record in run_benchmarks(quick=arguments.quick, seed=arguments.seed, **options):
         print(json.dumps(record), flush=True)
     return 0
-
-
-def _known_benchmark(name: str | None) -> Benchmark | None:
-    """The registry entry of a data file's benchmark, or None where this process does not know it.
-
-    Data from an env of the user's own package name an id that a fresh process has not
-    registered (nothing a file names is imported); a world model then learns the reward.
-    """
-    if name is None:
-        return None
-    try:
-        return get_benchmark(name)
-    except LookupError:
-        print(f"note: {name!r} is not registered in this process; reward and terminal are learned from the data.")
-        return None
 
 
 def _progress(arguments: argparse.Namespace) -> bool | None:

@@ -22,6 +22,7 @@ import inspect
 import json
 import logging
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -30,7 +31,7 @@ import pandas as pd
 
 from gprl.atomic import write_json_atomically
 from gprl.data import Transitions, collect_transitions
-from gprl.envs.registry import get_benchmark
+from gprl.envs.registry import Benchmark, get_benchmark
 from gprl.evaluation import evaluate
 from gprl.front import ParetoFront
 from gprl.models import load_model, make, model_class
@@ -183,18 +184,31 @@ def _model(
         model = load_model(model_path)
     else:
         logger.info("fitting the %s world model", settings.world_model)
-        model = make(settings.world_model, **world_model_options(settings, data, progress=progress)).fit(data)
+        options = world_model_options(settings.world_model, data, settings.model_options(), progress=progress)
+        model = make(settings.world_model, **options).fit(data)
     model.save(target)
     return model
 
 
-def world_model_options(settings: ExperimentSettings, data: Transitions, *, progress: bool | None) -> dict[str, Any]:
-    """The experiment's model arguments, a learned reward where gprl knows no reward function,
-    and a training progress bar where the model class offers one."""
-    options = settings.model_options()
-    parameters = inspect.signature(model_class(settings.world_model)).parameters
-    if "reward" in parameters and (data.benchmark is None or get_benchmark(data.benchmark).reward == "learned"):
-        options["reward"] = "learned"
-    if "progress" in parameters:
-        options["progress"] = progress
-    return options
+def known_benchmark(name: str | None) -> Benchmark | None:
+    """The registry entry of a data file's benchmark; None for none, or one this process does not
+    know (data of an env from the user's own package: nothing a file names is imported)."""
+    if name is None:
+        return None
+    try:
+        return get_benchmark(name)
+    except LookupError:
+        return None
+
+
+def world_model_options(
+    name: str, data: Transitions, options: Mapping[str, Any], *, progress: bool | None
+) -> dict[str, Any]:
+    """Arguments for the world model ``name``: ``options`` (None values dropped), the reward
+    source (learned where gprl knows no reward function for the data) unless ``options`` sets
+    it, and the progress setting, each only where the model class takes it."""
+    benchmark = known_benchmark(data.benchmark)
+    reward = "known" if benchmark is not None and benchmark.reward == "known" else "learned"
+    wanted = {"reward": reward, "progress": progress, **{k: v for k, v in options.items() if v is not None}}
+    accepted = inspect.signature(model_class(name)).parameters
+    return {key: value for key, value in wanted.items() if key in accepted}
