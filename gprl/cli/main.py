@@ -8,6 +8,7 @@ summary. Long work shows a progress bar unless ``--no-progress`` is given.
 from __future__ import annotations
 
 import argparse
+import functools
 import logging
 import sys
 from collections.abc import Sequence
@@ -137,10 +138,17 @@ def _add_bench(commands: argparse._SubParsersAction, handlers: object) -> None:
 
 
 def _default(function: str, parameter: str) -> object:
-    """The default of ``parameter`` in the library function the flag feeds (stated once, there).
+    """The default of ``parameter`` in the library function the flag feeds (stated once, there)."""
+    defaults = _literal_defaults(function)
+    if parameter not in defaults:
+        raise LookupError(f"{function} has no parameter {parameter!r} with a default")
+    return defaults[parameter]
 
-    Read from the function's source with ``ast``, so ``gprl --help`` imports no torch or pandas.
-    """
+
+@functools.cache
+def _literal_defaults(function: str) -> dict[str, object]:
+    """``{parameter: default}`` of ``module:function``, read from its source with ``ast`` (once
+    per function), so ``gprl --help`` imports no torch or pandas."""
     import ast
     import importlib.util
 
@@ -152,10 +160,14 @@ def _default(function: str, parameter: str) -> object:
             positional = arguments.posonlyargs + arguments.args
             pairs = list(zip(positional[len(positional) - len(arguments.defaults):], arguments.defaults))
             pairs += [(a, d) for a, d in zip(arguments.kwonlyargs, arguments.kw_defaults) if d is not None]
+            literals = {}
             for argument, default in pairs:
-                if argument.arg == parameter:
-                    return ast.literal_eval(default)
-    raise LookupError(f"{function} has no parameter {parameter!r} with a default")
+                try:
+                    literals[argument.arg] = ast.literal_eval(default)
+                except ValueError:  # a default that is a name or call: not a flag's default
+                    pass
+            return literals
+    raise LookupError(f"{module} has no function {name!r}")
 
 
 def given(arguments: argparse.Namespace, *names: str) -> dict[str, object]:
