@@ -60,7 +60,6 @@ def test_the_search_and_the_evaluation_draw_through_the_same_sampler() -> None:
 
 def test_the_search_and_the_evaluation_draw_the_same_states_from_the_same_generator() -> None:
     from gprl import GPRL, collect_transitions
-    from gprl.evaluation import _start_states
     from gprl.models.true_dynamics import TrueDynamicsModel
 
     data = collect_transitions("cart-pole", n_transitions=200, episode_length=100, seed=0)
@@ -69,7 +68,9 @@ def test_the_search_and_the_evaluation_draw_the_same_states_from_the_same_genera
     ).fit(TrueDynamicsModel("cart-pole"), data)
     # The search seeds its start states from the first draw of its own generator.
     start_seed = np.random.default_rng(3).integers(2**63)
-    evaluated = _start_states(CartPolePhysics(), "data", data, 16, np.random.default_rng(start_seed))
+    # gprl.evaluation draws with exactly this call (the first test checks it is the same function).
+    evaluated = sample_start_states("data", n=16, rng=np.random.default_rng(start_seed), physics=CartPolePhysics(),
+                                    transitions=data, history=0)
     np.testing.assert_array_equal(search.start_states_, evaluated)
 
 
