@@ -44,7 +44,10 @@ class ExperimentSettings:
         n_start_states: model rollouts scoring each policy.
         start_states: where model rollouts start: ``"initial"`` or ``"data"``.
         horizon: rollout length T; None for the benchmark's.
-        gamma: discount γ; None for the benchmark's.
+        gamma: discount γ; None for the benchmark's (the paper's stated 0.985 / 0.97).
+        quality: instead of gamma, γ = quality^(1/(T−1)) (the paper's formula, q = 0.05).
+        local_search: ``"best"`` (the paper's) or ``"tournament"`` (see ``GPRL``).
+        n_mutation_copies: copies per terminal mutation; None for N·r_a (the paper's).
         n_eval_start_states: real episodes scoring each front entry.
         checkpoint_every: generations between checkpoints.
         max_seconds: also stop the search after this wall time; None for no limit.
@@ -63,6 +66,9 @@ class ExperimentSettings:
     start_states: str = "initial"
     horizon: int | None = None
     gamma: float | None = None
+    quality: float | None = None
+    local_search: str = "best"
+    n_mutation_copies: int | None = None
     n_eval_start_states: int = 1000
     checkpoint_every: int = 5
     max_seconds: float | None = None
@@ -111,6 +117,9 @@ class ExperimentSettings:
             "start_states": self.start_states,
             "horizon": self.horizon,
             "gamma": self.gamma,
+            "quality": self.quality,
+            "local_search": self.local_search,
+            "n_mutation_copies": self.n_mutation_copies,
             "max_seconds": self.max_seconds,
             "checkpoint_every": self.checkpoint_every,
             "seed": self.seed,

@@ -102,7 +102,9 @@ def run_pipeline(
     search.front_history_.to_csv(directory / "front_history.csv", index=False)
     front = search.pareto_front_
     front.save(directory / "front.json")
-    options = {"n_eval": settings.n_eval_start_states, "data": data, "progress": progress}
+    # Real returns use the search's own discount (the benchmark's, --gamma's or --quality's).
+    options = {"n_eval": settings.n_eval_start_states, "data": data, "progress": progress,
+               "gamma": front.fitness_info["gamma"]}
     scores = _real_scores(front, benchmark, settings, **options)
     scores.to_csv(directory / "front_real.csv", index=False)
     zero = _real_scores(zero_action(front), benchmark, settings, **options)
@@ -120,7 +122,7 @@ def zero_action(front: ParetoFront) -> Policy:
 
 def _real_scores(
     policies: ParetoFront | Policy, benchmark: Any, settings: ExperimentSettings, *, n_eval: int,
-    data: Transitions, progress: bool | None,
+    data: Transitions, progress: bool | None, gamma: float,
 ) -> pd.DataFrame:
     """Real-task scores for every start-state protocol the benchmark reports."""
     return pd.concat(
@@ -133,7 +135,7 @@ def _real_scores(
                 transitions=data,
                 seed=settings.seed + EVALUATION_SEED_OFFSET,
                 horizon=settings.horizon,
-                gamma=settings.gamma,
+                gamma=gamma,
                 env_kwargs=data.env_kwargs if benchmark.kind == "physics" else None,
                 progress=progress,
             ).assign(start_states=protocol)

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from gprl.exceptions import NotFittedError
+from gprl.gp.elite import LOCAL_SEARCH_CHOICES
 from gprl.gp.primitive_set import PolicyPrimitiveSet
 from gprl.search.checkpoint import read_checkpoint
 from gprl.search.loop import SearchRun
@@ -34,8 +35,14 @@ class GPRL:
         crossover_rate, reproduction_rate, cancellation_rate, mutation_rate, new_random_rate:
             shares of each new population made by each operator; they must sum to 1.
         tournament_size: entrants per selection tournament.
-        n_mutation_copies: copies proposed per terminal mutation; the best is kept if it
-            beats the original.
+        local_search: how auto-cancellation and terminal mutation pick their individuals:
+            ``"best"`` as the paper (§3, GA listing step 3(c)): cancellation on the
+            N·r_a best of the generation, mutation on the N·r_m best taken per complexity
+            level (:mod:`gprl.gp.elite`); ``"tournament"``: tournament winners, as gprl
+            did before (kept for the ablation in ``examples/local_search_ablation.py``).
+        n_mutation_copies: copies proposed per terminal mutation; the best replaces the
+            original only if strictly better. None: N·r_a, "N·r_a adjusted individuals from
+            each best" (GA listing, step 3(c.iv)): 10 for MC, 100 for CPB and IB.
         min_depth, max_depth, max_nodes, max_complexity: tree limits for every operator.
         complexity_weights: overrides of the paper's complexity table (by front-format name).
         primitives: ``"default"``, a registered primitive-set name (entry points
@@ -69,7 +76,8 @@ class GPRL:
         mutation_rate: float = 0.1,
         new_random_rate: float = 0.3,
         tournament_size: int = 3,
-        n_mutation_copies: int = 5,
+        local_search: str = "best",
+        n_mutation_copies: int | None = None,
         min_depth: int = 1,
         max_depth: int = 5,
         max_nodes: int = 100,
@@ -101,6 +109,7 @@ class GPRL:
         self.mutation_rate = mutation_rate
         self.new_random_rate = new_random_rate
         self.tournament_size = tournament_size
+        self.local_search = local_search
         self.n_mutation_copies = n_mutation_copies
         self.min_depth = min_depth
         self.max_depth = max_depth
@@ -159,6 +168,8 @@ class GPRL:
     def _validate(self) -> None:
         for name in ("population_size", "tournament_size", "n_mutation_copies", "n_start_states", "checkpoint_every"):
             value = getattr(self, name)
+            if value is None and name == "n_mutation_copies":
+                continue
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be a positive int, got {value!r}.")
         if isinstance(self.n_generations, bool) or not isinstance(self.n_generations, int) or self.n_generations < 0:
@@ -167,8 +178,17 @@ class GPRL:
         if any(rate < 0 for rate in rates.values()) or not math.isclose(sum(rates.values()), 1.0, abs_tol=1e-9):
             listed = ", ".join(f"{name}={rate}" for name, rate in rates.items())
             raise ValueError(f"operator rates must be non-negative and sum to 1, got {listed} (sum {sum(rates.values())}).")
+        if self.local_search not in LOCAL_SEARCH_CHOICES:
+            raise ValueError(f"local_search must be one of {', '.join(map(repr, LOCAL_SEARCH_CHOICES))}, "
+                             f"got {self.local_search!r}.")
         if self.start_states not in ("initial", "data"):
             raise ValueError(f"start_states must be 'initial' or 'data', got {self.start_states!r}.")
+
+    def mutation_copies(self) -> int:
+        """Copies per terminal mutation: ``n_mutation_copies``, or N·r_a (at least 1) when None."""
+        if self.n_mutation_copies is not None:
+            return self.n_mutation_copies
+        return max(1, round(self.cancellation_rate * self.population_size))
 
     def rates(self) -> dict[str, float]:
         """The operator shares by name."""

@@ -1,9 +1,10 @@
 """The generation loop of one search: its mutable state, the generations, checkpoints and the front.
 
 Each generation builds a new population from the last one in the paper's order and ratios
-(Hein, Udluft & Runkler 2018): subtree crossover of tournament winners (0.45),
-reproduction (0.05), automatic cancellation (0.1), Gaussian terminal mutation as local
-search (0.1) and new random individuals (0.3). Every new policy is scored by its model
+(Hein, Udluft & Runkler 2018, §3 and its GA listing): subtree crossover of tournament
+winners (0.45), reproduction of tournament winners (0.05), automatic cancellation of the
+best individuals (0.1), Gaussian terminal mutation of the best per complexity as local
+search (0.1, N·r_a copies each) and new random individuals (0.3). Every new policy is scored by its model
 return; the whole population is rolled out at once. A Pareto hall of fame keeps the best
 policy of every complexity level. The operators are called only through their roles'
 protocols (:mod:`gprl.gp.roles`), so any plugged-in operator gets exactly the same calls.
@@ -25,6 +26,7 @@ from gprl.data.start_states import sample_start_states
 from gprl.front import FrontEntry, ParetoFront
 from gprl.gp.cache_key import SimplifiedKey
 from gprl.gp.complexity import ComplexityWeights, TreeLimits, individual_complexity, text_complexity
+from gprl.gp.elite import best_individuals, best_per_complexity
 from gprl.gp.hall_of_fame import ParetoHallOfFame
 from gprl.gp.individual import PolicyIndividual, fitness_value, tree_from_prefix_string
 from gprl.gp.operators import NewRandom
@@ -129,7 +131,7 @@ class SearchRun:
                 (self.primitive_set, self._check_inputs()),
                 {"complexity_weights": self.weights, "limits": self.limits},
             ),
-            "mutation": ((search.n_mutation_copies,), {}),
+            "mutation": ((search.mutation_copies(),), {}),
         }
 
     def _check_inputs(self) -> np.ndarray:
@@ -161,10 +163,7 @@ class SearchRun:
                 if search.stagnation_generations is not None and self.stagnant >= search.stagnation_generations:
                     logger.info("stopping: no improvement for %d generations", self.stagnant)
                     break
-                started = time.perf_counter()
-                self.population = self._next_population()
-                self.generation += 1
-                record = self._finish_generation(started)
+                record = self.next_generation()
                 bar.update(1)
                 bar.set_postfix(
                     best=f"{record.best_fitness:.4g}",
@@ -181,6 +180,13 @@ class SearchRun:
         if search.checkpoint_path is not None:
             self.save_checkpoint(time.perf_counter() - wall_started)
 
+    def next_generation(self) -> GenerationRecord:
+        """Breed, score and record one generation (no stopping rule, checkpoint or callback)."""
+        started = time.perf_counter()
+        self.population = self._next_population()
+        self.generation += 1
+        return self._finish_generation(started)
+
     def _next_population(self) -> list[PolicyIndividual]:
         """One generation in the paper's order: crossover, reproduction, cancellation, mutation, new."""
         counts = operator_counts(self.search.population_size, self.search.rates())
@@ -191,8 +197,8 @@ class SearchRun:
         for first, second in zip(parents[0::2], parents[1::2]):
             offspring.extend(operators.crossover(first, second, rng))
         offspring.extend(operators.reproduction(winner, rng) for winner in select(self.population, counts["reproduction"], rng))
-        offspring.extend(operators.cancellation(winner, rng) for winner in select(self.population, counts["cancellation"], rng))
-        originals = select(self.population, counts["mutation"], rng)
+        cancel, originals = self._local_search_choice(counts)
+        offspring.extend(operators.cancellation(individual, rng) for individual in cancel)
         proposals = [operators.mutation(original, rng) for original in originals]
         fresh = [self.new_random(self.primitive_set, rng, self.n_actions) for _ in range(counts["new_random"])]
         # Offspring that kept a fitness (cancelled copies, whose actions provably did not change;
@@ -206,6 +212,21 @@ class SearchRun:
             operators.mutation.select_improvement(original, copies).copy() for original, copies in zip(originals, proposals)
         ]
         return offspring + improved + fresh
+
+    def _local_search_choice(self, counts: Mapping[str, int]) -> tuple[list[PolicyIndividual], list[PolicyIndividual]]:
+        """Whom auto-cancellation and terminal mutation work on (``GPRL(local_search=...)``).
+
+        ``"best"`` (the paper): the N·r_a best of the generation are cancelled and the N·r_m
+        best per complexity level mutated (:mod:`gprl.gp.elite`); ``"tournament"``: the
+        winners of tournaments, drawn for cancellation first.
+        """
+        if self.search.local_search == "tournament":
+            select = self.operators.selection
+            cancel = select(self.population, counts["cancellation"], self.rng)
+            return cancel, select(self.population, counts["mutation"], self.rng)
+        complexities = [individual_complexity(individual, self.weights) for individual in self.population]
+        return (best_individuals(self.population, counts["cancellation"]),
+                best_per_complexity(self.population, complexities, counts["mutation"]))
 
     def _evaluate(self, individuals: Sequence[PolicyIndividual]) -> None:
         pending = [individual for individual in individuals if not individual.fitness.valid]
