@@ -67,6 +67,8 @@ class CartPolePhysics:
     action_names: ClassVar[tuple[str, ...]] = ("force",)
     action_low: ClassVar[tuple[float, ...]] = (-1.0,)
     action_high: ClassVar[tuple[float, ...]] = (1.0,)
+    #: No step rewards more: a rollout's return so far bounds its final return from above.
+    max_reward: ClassVar[float] = TARGET_REWARD
 
     def __post_init__(self) -> None:
         values: dict[str, Any] = {

@@ -63,6 +63,8 @@ class MountainCarPhysics:
     action_names: ClassVar[tuple[str, ...]] = ("force",)
     action_low: ClassVar[tuple[float, ...]] = (-1.0,)
     action_high: ClassVar[tuple[float, ...]] = (1.0,)
+    #: No step rewards more (the goal's 0): a rollout's return so far bounds its final return.
+    max_reward: ClassVar[float] = 0.0
 
     def __post_init__(self) -> None:
         values: dict[str, Any] = {

@@ -30,7 +30,7 @@ from gprl.gp.cache_key import SimplifiedKey
 from gprl.search.cache import FitnessCache
 from gprl.search.inputs import InputColumns
 from gprl.search.interpreter import PrimitiveSetLike
-from gprl.search.rollout import PopulationRollout
+from gprl.search.rollout import PopulationRollout, Pruning
 
 logger = logging.getLogger(__name__)
 
@@ -49,6 +49,7 @@ class FitnessStats:
     n_cache_hits: int = 0
     n_duplicates: int = 0  # repeats within one call, evaluated once
     n_nonfinite: int = 0  # rollouts given invalid_fitness
+    n_pruned: int = 0  # proposals stopped once they provably could not beat their target
     n_rows_stepped: int = 0  # (individual, start state) rows passed to model.step
     n_model_calls: int = 0
     seconds: float = 0.0
@@ -160,9 +161,12 @@ class ModelReturn:
             primitive_set, names, state_names=self.state_names, history=self.history,
             normalization=normalization, dtype=dtype, device=self.device,
         )
+        task = _task_layer(model)
+        self.max_reward = getattr(task, "max_reward", None) if task is not None else None
         self._rollouts = PopulationRollout(
             model, self.live_start_states, inputs, horizon=horizon, gamma=self.gamma,
             chunk_rows=self.chunk_rows, compact=compact, dtype=dtype, device=self.device, stats=self.stats,
+            max_reward=self.max_reward,
         )
 
     # ----------------------------------------------------------------- validation
@@ -203,17 +207,33 @@ class ModelReturn:
         """How many rollouts produced NaN or infinity and scored ``invalid_fitness``."""
         return self.stats.n_nonfinite
 
-    def __call__(self, individuals: Sequence[Any]) -> np.ndarray:
-        """Return the fitness of every individual (a list of trees, one per action)."""
+    def __call__(self, individuals: Sequence[Any], *, must_beat: Sequence[float] | None = None) -> np.ndarray:
+        """Return the fitness of every individual (a list of trees, one per action).
+
+        Args:
+            must_beat: per individual, a fitness it only matters above, or ``-inf``. An
+                individual with a finite one is a local-search proposal: it skips the cache
+                (its freshly drawn constants are never seen twice) and, where the task bounds
+                its rewards (``max_reward`` of the model's task layer), its rollout stops
+                once its fitness provably cannot exceed the target; it then gets NaN. Every
+                fitness that is reported is exactly the one computed without ``must_beat``.
+        """
         started = time.perf_counter()
         policies = [self._check_individual(individual, position) for position, individual in enumerate(individuals)]
+        targets = np.full(len(policies), -np.inf) if must_beat is None else np.asarray(must_beat, dtype=np.float64)
+        if targets.shape != (len(policies),):
+            raise ValueError(f"must_beat needs one value per individual ({len(policies)}), got shape {targets.shape}.")
+        proposals = np.isfinite(targets)
         keys_started = time.perf_counter()
-        keys = [self.cache_key(trees) for trees in policies]
+        keys = [None if proposal else self.cache_key(trees) for trees, proposal in zip(policies, proposals)]
         self.stats.seconds_keys += time.perf_counter() - keys_started
 
         fitness = np.empty(len(policies), dtype=np.float64)
         pending: dict[Hashable, list[int]] = {}
         for position, key in enumerate(keys):
+            if key is None:
+                pending[("proposal", position)] = [position]
+                continue
             if key in pending:
                 pending[key].append(position)
                 self.stats.n_duplicates += 1
@@ -226,10 +246,10 @@ class ModelReturn:
                 pending[key] = [position]
         if pending:
             unique = [policies[positions[0]] for positions in pending.values()]
-            values = self._evaluate(unique)
+            values = self._evaluate(unique, np.array([targets[positions].min() for positions in pending.values()]))
             for (key, positions), value in zip(pending.items(), values):
                 fitness[positions] = value
-                if self.cache is not None:
+                if self.cache is not None and keys[positions[0]] is not None:
                     self.cache.put(key, float(value))
         self.stats.n_calls += 1
         self.stats.n_individuals += len(policies)
@@ -249,24 +269,28 @@ class ModelReturn:
             )
         return trees
 
-    def _evaluate(self, policies: list[list[Any]]) -> np.ndarray:
+    def _evaluate(self, policies: list[list[Any]], targets: np.ndarray) -> np.ndarray:
         """Roll out distinct policies, in groups that fit ``max_rollout_rows``."""
         n_live = len(self.live_start_states)
         if n_live == 0:  # every start state is absorbing: nothing a policy does matters
             self.stats.n_evaluations += len(policies)
             return np.full(len(policies), self._mean_return(np.zeros(len(policies))))
         group = max(1, self.max_rollout_rows // n_live)
-        returns = [self._score(policies[start : start + group]) for start in range(0, len(policies), group)]
+        returns = [self._score(policies[start : start + group], targets[start : start + group])
+                   for start in range(0, len(policies), group)]
         return np.concatenate(returns)
 
-    def _score(self, policies: list[list[Any]]) -> np.ndarray:
-        """Fitness of one rollout group; ``invalid_fitness`` where a rollout went non-finite."""
-        live_sums, invalid = self._rollouts.run(policies)
+    def _score(self, policies: list[list[Any]], targets: np.ndarray) -> np.ndarray:
+        """Fitness of one rollout group; ``invalid_fitness`` where a rollout went non-finite,
+        NaN where a proposal was pruned."""
+        pruning = Pruning(targets, self._mean_return) if np.isfinite(targets).any() else None
+        live_sums, invalid, pruned = self._rollouts.run(policies, pruning)
         fitness = self._mean_return(live_sums)
-        bad_policies = invalid | ~np.isfinite(fitness)
+        bad_policies = (invalid | ~np.isfinite(fitness)) & ~pruned
         fitness[bad_policies] = self.invalid_fitness
+        fitness[pruned] = np.nan
         self.stats.n_nonfinite += int(bad_policies.sum())
-        self.stats.n_evaluations += len(policies)
+        self.stats.n_evaluations += len(policies) - int(pruned.sum())
         return fitness
 
     def _mean_return(self, live_sums: np.ndarray) -> np.ndarray:

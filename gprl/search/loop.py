@@ -206,12 +206,34 @@ class SearchRun:
         # evaluated ones are offered by _evaluate; mutation survivors are copies of candidates.
         kept = [individual for individual in offspring if individual.fitness.valid]
         # One batched evaluation for everything new, mutation proposals included.
-        self._evaluate(offspring + [copy for copies in proposals for copy in copies] + fresh)
+        copies, must_beat, copy_complexities = self._proposal_targets(originals, proposals)
+        self._evaluate(offspring + fresh + copies, must_beat=[-math.inf] * (len(offspring) + len(fresh)) + must_beat,
+                       complexities=[None] * (len(offspring) + len(fresh)) + copy_complexities)
         self._offer(kept)
         improved = [
-            operators.mutation.select_improvement(original, copies).copy() for original, copies in zip(originals, proposals)
+            operators.mutation.select_improvement(original, [copy for copy in batch if copy.fitness.valid]).copy()
+            for original, batch in zip(originals, proposals)
         ]
         return offspring + improved + fresh
+
+    def _proposal_targets(self, originals: Sequence[PolicyIndividual], proposals: Sequence[Sequence[PolicyIndividual]],
+                          ) -> tuple[list[PolicyIndividual], list[float], list[float]]:
+        """The mutation copies, the fitness each must beat to matter, and their complexities.
+
+        A copy replaces its original only if strictly fitter (GA listing, step 3(c.vi)), so a
+        copy of the original's complexity that provably cannot beat it is dropped unfinished
+        (:mod:`gprl.search.rollout`): the hall of fame already holds at least the original's
+        fitness at that complexity, so neither the population nor the front can change.
+        """
+        copies, must_beat, complexities = [], [], []
+        for original, batch in zip(originals, proposals):
+            level = individual_complexity(original, self.weights)
+            for copy in batch:
+                complexity = individual_complexity(copy, self.weights)
+                copies.append(copy)
+                complexities.append(complexity)
+                must_beat.append(fitness_value(original) if complexity == level else -math.inf)
+        return copies, must_beat, complexities
 
     def _local_search_choice(self, counts: Mapping[str, int]) -> tuple[list[PolicyIndividual], list[PolicyIndividual]]:
         """Whom auto-cancellation and terminal mutation work on (``GPRL(local_search=...)``).
@@ -228,19 +250,29 @@ class SearchRun:
         return (best_individuals(self.population, counts["cancellation"]),
                 best_per_complexity(self.population, complexities, counts["mutation"]))
 
-    def _evaluate(self, individuals: Sequence[PolicyIndividual]) -> None:
-        pending = [individual for individual in individuals if not individual.fitness.valid]
-        self._n_evaluated = len(pending)
-        if not pending:
-            return
-        values = self.fitness(pending)
-        for individual, value in zip(pending, values):
-            individual.fitness.values = (float(value),)
-        self._offer(pending)
+    def _evaluate(self, individuals: Sequence[PolicyIndividual], *, must_beat: Sequence[float] | None = None,
+                  complexities: Sequence[float | None] | None = None) -> None:
+        """Score the unevaluated ``individuals`` and offer them to the hall of fame.
 
-    def _offer(self, individuals: Sequence[PolicyIndividual]) -> None:
-        complexities = [individual_complexity(individual, self.weights) for individual in individuals]
-        self.hall_of_fame.update(individuals, complexities)
+        ``must_beat`` and known ``complexities`` (None where unknown) are per individual;
+        a proposal pruned against its ``must_beat`` stays unevaluated and is not offered.
+        """
+        positions = [position for position, individual in enumerate(individuals) if not individual.fitness.valid]
+        if not positions:
+            return
+        pending = [individuals[position] for position in positions]
+        values = self.fitness(pending, must_beat=None if must_beat is None else [must_beat[p] for p in positions])
+        scored = [index for index, value in enumerate(values) if not math.isnan(value)]
+        for index in scored:
+            pending[index].fitness.values = (float(values[index]),)
+        known = [None] * len(positions) if complexities is None else [complexities[p] for p in positions]
+        self._offer([pending[index] for index in scored], [known[index] for index in scored])
+
+    def _offer(self, individuals: Sequence[PolicyIndividual], complexities: Sequence[float | None] | None = None) -> None:
+        known = complexities or [None] * len(individuals)
+        levels = [individual_complexity(individual, self.weights) if complexity is None else complexity
+                  for individual, complexity in zip(individuals, known)]
+        self.hall_of_fame.update(individuals, levels)
 
     def _finish_generation(self, started: float) -> GenerationRecord:
         stats = self.fitness.stats

@@ -12,11 +12,19 @@ shrinks as start states and policies finish; inside it only rows not yet absorbe
 stepped. NaN or infinity in an action or in the model's response marks the policy
 invalid and stops its rows; :class:`~gprl.search.fitness.ModelReturn` turns the returns
 into fitness.
+
+A policy given a fitness it must beat (a local-search copy must beat its original) stops
+as soon as it provably cannot: when no step rewards more than ``max_reward``, the return
+booked so far plus ``max_reward`` on every remaining live step bounds the final return from
+above, and floating-point addition and division are monotone, so a bound at or below the
+target proves the final fitness is too. Such a policy is *pruned*: its rows stop and its
+return is not reported. Every other policy's return is computed exactly as without pruning.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -42,6 +50,8 @@ class PopulationRollout:
         chunk_rows: most rows per ``model.step`` call (bounds memory).
         compact: freeze terminal rollouts and repeat their last reward (see the module
             docstring); ``False`` steps every row for the whole horizon.
+        max_reward: no step of the model rewards more (the task's bound); None: unknown, no
+            policy is ever pruned.
         stats: counters this object adds its model calls, rows and timings to.
     """
 
@@ -58,6 +68,7 @@ class PopulationRollout:
         dtype: torch.dtype,
         device: torch.device,
         stats: FitnessStats,
+        max_reward: float | None = None,
     ) -> None:
         self.model = model
         self.start_states = start_states
@@ -68,6 +79,7 @@ class PopulationRollout:
         self.dtype = dtype
         self.device = device
         self.stats = stats
+        self.max_reward = max_reward
         self.n_actions = len(model.action_names)
         self._action_low = torch.as_tensor(model.action_low, dtype=dtype, device=device)
         self._action_high = torch.as_tensor(model.action_high, dtype=dtype, device=device)
@@ -77,12 +89,17 @@ class PopulationRollout:
         self._tails = (np.cumsum(discounts[::-1])[::-1] - discounts).tolist()
 
     @torch.no_grad()  # not inference_mode: tensors a model allocates here must stay usable outside
-    def run(self, policies: list[list[Any]]) -> tuple[np.ndarray, np.ndarray]:
+    def run(self, policies: list[list[Any]], pruning: Pruning | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Roll out every policy (a list of trees, one per action); the whole group advances together.
+
+        Args:
+            pruning: fitness each policy must beat, and how summed returns become fitness;
+                a policy that provably cannot beat its target is stopped (needs ``max_reward``).
 
         Returns:
             The discounted returns of each policy summed over the start states (float64),
-            and whether each policy produced NaN or infinity (bool).
+            whether each policy produced NaN or infinity (bool), and whether it was pruned
+            (bool; its return is then only a partial sum).
         """
         n_policies, n_start = len(policies), len(self.start_states)
         block = _Block.start(self.start_states, n_policies)
@@ -92,15 +109,37 @@ class PopulationRollout:
             invalid=torch.zeros(n_policies, dtype=torch.bool, device=self.device),
             done=None if self.compact else torch.zeros(n_policies * n_start, dtype=torch.bool, device=self.device),
         )
+        pruned = torch.zeros(n_policies, dtype=torch.bool, device=self.device)
+        prune = pruning is not None and self.max_reward is not None and self.compact and bool(
+            np.isfinite(pruning.must_beat).any())
         for step in range(self.horizon):
             self._advance(block, population, step, rollout)
+            if prune and step + 1 < self.horizon:
+                self._prune(block, rollout, pruned, pruning, step, n_start)
             if not block.compact(n_start):
                 break
             if block.kept_policies is not None:  # cheap: no tree is parsed again
                 started = time.perf_counter()
                 population = population.subset(block.kept_policies.cpu().numpy())
                 self.stats.seconds_compile += time.perf_counter() - started
-        return rollout.returns.view(n_policies, n_start).sum(1).cpu().numpy(), rollout.invalid.cpu().numpy()
+        sums = rollout.returns.view(n_policies, n_start).sum(1).cpu().numpy()
+        return sums, rollout.invalid.cpu().numpy(), pruned.cpu().numpy()
+
+    def _prune(self, block: _Block, rollout: _RolloutState, pruned: torch.Tensor, pruning: Pruning,
+               step: int, n_start: int) -> None:
+        """Stop the policies whose best possible final fitness is at most what they must beat."""
+        n_policies = len(pruned)
+        bound = rollout.returns.view(n_policies, n_start).sum(1)
+        if self.max_reward != 0:  # every live row may still earn max_reward on each later step
+            live = torch.zeros(n_policies, dtype=torch.float64, device=self.device)
+            live.index_add_(0, block.policy_ids, block.active.sum(1).to(torch.float64))
+            bound = bound + live * (self.max_reward * self._tails[step])
+        hopeless = torch.as_tensor(pruning.fitness_of(bound.cpu().numpy()) <= pruning.must_beat, device=self.device)
+        hopeless &= ~pruned & ~rollout.invalid
+        if bool(hopeless.any()):
+            pruned |= hopeless
+            block.active &= ~pruned[block.policy_ids].unsqueeze(1)
+            self.stats.n_pruned += int(hopeless.sum())
 
     def _compile(self, policies: list[list[Any]]) -> CompiledPopulation:
         started = time.perf_counter()
@@ -181,6 +220,19 @@ class PopulationRollout:
             bad_rows = bad.nonzero().squeeze(1) if every_row else rows[bad]
             rollout.invalid[block.policy_ids[bad_rows // n_columns]] = True
             block.active &= ~rollout.invalid[block.policy_ids].unsqueeze(1)
+
+
+@dataclass(frozen=True)
+class Pruning:
+    """What each policy of a group must beat, and how its summed returns become fitness.
+
+    Attributes:
+        must_beat: ``(n_policies,)`` fitness; ``-inf`` where a policy is never pruned.
+        fitness_of: summed returns over the start states -> fitness (monotone increasing).
+    """
+
+    must_beat: np.ndarray
+    fitness_of: Callable[[np.ndarray], np.ndarray]
 
 
 @dataclass

@@ -326,3 +326,42 @@ def test_a_policy_input_the_model_lacks_is_reported(cart_pole):
         ModelReturn(
             PhysicsModel(physics), np.zeros((1, 4)), primitive_set=default_primitive_set(("speed",)), horizon=5, gamma=0.9
         )
+
+
+def test_proposals_that_cannot_beat_their_target_are_pruned_and_the_rest_are_exact(cart_pole):
+    physics, primitive_set = cart_pole
+    starts = cart_pole_starts(physics, 60)
+    gains = np.random.default_rng(4).normal(1.0, 0.4, 40)
+    population = [[tree_of(f"mul({gain * 8.0}, add(theta, mul({gain * 0.3}, theta_dot)))", primitive_set)]
+                  for gain in gains]
+    arguments = dict(primitive_set=primitive_set, horizon=100, gamma=0.97, cache=False)
+    exact = ModelReturn(PhysicsModel(physics), starts, **arguments)
+    values = exact(population)
+    target = float(np.median(values))
+    bounded = ModelReturn(PhysicsModel(physics), starts, **arguments)
+    answered = bounded(population, must_beat=np.full(len(population), target))
+    pruned = np.isnan(answered)
+    assert 0 < pruned.sum() and bounded.stats.n_pruned == pruned.sum()
+    assert (values[pruned] <= target).all()  # only proposals that could not beat the target
+    assert (values[values > target] == answered[values > target]).all()  # exactly, not approximately
+    np.testing.assert_array_equal(answered[~pruned], values[~pruned])
+    assert bounded.stats.n_rows_stepped < exact.stats.n_rows_stepped
+
+
+def test_nothing_is_pruned_without_a_reward_bound(cart_pole):
+    physics, primitive_set = cart_pole
+
+    class Unbounded(PhysicsModel):  # a task layer that does not say how large a reward can be
+        def __init__(self, physics):
+            super().__init__(physics)
+            self.physics = type("Task", (), {"terminal": physics.terminal, "reward": physics.reward})()
+            self._physics = physics
+
+        def step(self, states, actions):
+            return StepResult(*self._physics.step(states, actions))
+
+    starts = cart_pole_starts(physics, 20)
+    population = [[tree_of("mul(0.1, theta)", primitive_set)]]
+    evaluate = ModelReturn(Unbounded(physics), starts, primitive_set=primitive_set, horizon=50, gamma=0.97)
+    assert evaluate.max_reward is None
+    assert np.isfinite(evaluate(population, must_beat=[0.0])).all()
