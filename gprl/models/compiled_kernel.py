@@ -10,7 +10,8 @@ outputs written once. On the 2-core development machine the cart-pole model's ne
 in one run (``gprl bench`` reports both backends' whole model step).
 
 The loops over the rows of a block are innermost, so LLVM vectorises them (AVX2/AVX-512);
-blocks are spread over threads with ``prange``. Each row is computed in a fixed order, so
+blocks are spread over threads with ``prange`` (how many, and on which threading layer, is
+:mod:`gprl.threads`'s choice). Each row is computed in a fixed order, so
 results do not depend on the number of threads. numba is optional: without it,
 :func:`available` is false and the torch kernel is used.
 """
@@ -23,6 +24,8 @@ from typing import Any
 
 import numpy as np
 import torch
+
+from gprl.threads import configure_numba_layer, kernel_threads
 
 ROWS_PER_BLOCK = 256  # measured: 64 rows ran ~1.6x and 1024 rows ~1.2x slower (2-core AVX-512)
 TASKS = 64  # groups of blocks handed to the threads; each allocates its scratch once
@@ -76,7 +79,8 @@ class CompiledMLPs:
         """
         import numba
 
-        numba.set_num_threads(max(1, min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS)))
+        configure_numba_layer()  # before set_num_threads: that launches the workers
+        numba.set_num_threads(max(1, min(kernel_threads(), numba.config.NUMBA_NUM_THREADS)))
         n_rows = int(first.shape[0])
         output = torch.empty(n_rows, self.n_nets, dtype=torch.float32)
         if n_rows == 0:

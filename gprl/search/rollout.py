@@ -33,6 +33,7 @@ import torch
 
 from gprl.search.inputs import InputColumns
 from gprl.search.interpreter import CompiledPopulation, compile_population
+from gprl.threads import rollout_threads
 
 if TYPE_CHECKING:
     from gprl.search.fitness import FitnessStats
@@ -101,6 +102,10 @@ class PopulationRollout:
             whether each policy produced NaN or infinity (bool), and whether it was pruned
             (bool; its return is then only a partial sum).
         """
+        with rollout_threads():
+            return self._run(policies, pruning)
+
+    def _run(self, policies: list[list[Any]], pruning: Pruning | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         n_policies, n_start = len(policies), len(self.start_states)
         block = _Block.start(self.start_states, n_policies)
         population = self._compile(policies)
