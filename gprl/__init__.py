@@ -7,6 +7,10 @@ from __future__ import annotations
 
 from typing import Any
 
+from gprl.threads import prefer_passive_waiting
+
+prefer_passive_waiting()  # before anything loads torch: OpenMP reads its wait policy once
+
 __version__ = "0.1.0"
 
 # Lazy re-exports keep `import gprl` (and `gprl --help`) fast: torch, sympy, DEAP, pandas and

@@ -1,35 +1,61 @@
 """Thread counts and wait policy per workload, chosen by gprl rather than left to library defaults.
 
-A policy search alternates two kinds of work many thousand times per generation: small
-element-wise torch operations (the tree interpreter, gathers, reward bookkeeping) and one
-large world-model kernel call (:mod:`gprl.models.compiled_kernel`, numba ``prange``).
-With the libraries' defaults both run on one shared OpenMP pool whose threads spin while
-waiting. On an idle 2-core machine that is fastest, but beside one CPU-bound process the
-spinning threads and the lock-step regions tripled a mountain-car generation (1.80 s idle,
-5.45 s loaded, measured 2026-12-17 on the 2-core development machine). So, per workload:
+A policy search alternates, thousands of times per generation, small element-wise torch
+operations (the tree interpreter, gathers, reward bookkeeping) with one large world-model
+kernel call (:mod:`gprl.models.compiled_kernel`, numba ``prange``). Both pay for two
+threads on an idle machine, but with the libraries' defaults their OpenMP threads *spin*
+while they wait: beside one CPU-bound process a late-generation cart-pole paper generation
+went from 6.5 s to 17–19 s (measured 2026-12-17, 2-core AVX2 machine, ``gprl bench``'s
+late population). Waiting without spinning fixes it at the root:
 
-* **rollouts** (:func:`rollout_threads`): torch runs single-threaded — its small operations
-  gain little from a second thread, and one thread cannot be held up by a busy core;
-* **the model kernel** (:func:`kernel_threads`): as many threads as the process may use,
-  on numba's ``workqueue`` layer, whose idle workers sleep instead of spinning, so a
-  slowed core costs its share of the work and nothing more. Measured the same way:
-  2.26 s idle, 2.53 s loaded (×1.12).
+* **shared, passive pool** (the default): ``import gprl`` sets ``GOMP_SPINCOUNT=0``
+  before torch loads OpenMP, the model kernel runs on numba's ``omp`` layer (the same
+  pool as torch), and rollouts keep torch's thread count: 6.4–7.0 s idle, 9.6–9.8 s
+  beside a busy process (×1.5);
+* **isolated pools** (when torch was imported before gprl, so OpenMP already spins): the
+  kernel runs on numba's ``workqueue`` layer, whose workers sleep, on every usable core,
+  and rollouts run torch single-threaded: 9.2 s idle, 10.0–10.3 s loaded (×1.1).
 
-``NUMBA_THREADING_LAYER`` and ``GPRL_KERNEL_THREADS`` in the environment override the layer
-and the kernel's thread count; ``GPRL_ROLLOUT_THREADS`` the rollouts' torch threads.
+A spin or wait setting the user gave (``GOMP_SPINCOUNT``, ``OMP_WAIT_POLICY``) is kept.
+``NUMBA_THREADING_LAYER``, ``GPRL_KERNEL_THREADS`` and ``GPRL_ROLLOUT_THREADS`` override the
+kernel's layer, the kernel's thread count and the rollouts' torch threads.
 """
 
 from __future__ import annotations
 
 import os
+import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-import torch
+__all__ = ["kernel_threads", "passive_pool", "prefer_passive_waiting", "rollout_threads", "usable_cores"]
 
-__all__ = ["kernel_threads", "rollout_threads", "usable_cores"]
+_SPIN_SETTINGS = ("GOMP_SPINCOUNT", "OMP_WAIT_POLICY")
+_passive: bool | None = None  # decided once, by prefer_passive_waiting()
 
-KERNEL_LAYER = "workqueue"
+
+def prefer_passive_waiting() -> bool:
+    """Make OpenMP threads sleep while waiting, if it is not too late; whether they will.
+
+    Called by ``import gprl``. OpenMP reads its settings when torch loads it, so this works
+    only before the first ``import torch``; a setting the user made is respected.
+    """
+    global _passive
+    if _passive is None:
+        if any(name in os.environ for name in _SPIN_SETTINGS):
+            _passive = (os.environ.get("GOMP_SPINCOUNT", "").strip() == "0"
+                        or os.environ.get("OMP_WAIT_POLICY", "").strip().upper() == "PASSIVE")
+        elif "torch" in sys.modules:
+            _passive = False
+        else:
+            os.environ["GOMP_SPINCOUNT"] = "0"
+            _passive = True
+    return _passive
+
+
+def passive_pool() -> bool:
+    """Whether torch's OpenMP threads sleep while waiting (so the kernel may share their pool)."""
+    return prefer_passive_waiting()
 
 
 def usable_cores() -> int:
@@ -54,23 +80,28 @@ def _from_environment(name: str, default: int) -> int:
 
 
 def kernel_threads() -> int:
-    """Threads for one world-model kernel call: ``GPRL_KERNEL_THREADS`` or every usable core."""
-    return _from_environment("GPRL_KERNEL_THREADS", usable_cores())
+    """Threads for one world-model kernel call: torch's count on the shared pool, else every core."""
+    import torch
+
+    return _from_environment("GPRL_KERNEL_THREADS", torch.get_num_threads() if passive_pool() else usable_cores())
 
 
 def configure_numba_layer() -> None:
-    """Use the sleeping ``workqueue`` layer unless the user chose one (before numba's first launch)."""
+    """Pick numba's layer before its first launch: ``omp`` on a passive pool, else ``workqueue``."""
     import numba
 
     if "NUMBA_THREADING_LAYER" not in os.environ:
-        numba.config.THREADING_LAYER = KERNEL_LAYER
+        numba.config.THREADING_LAYER = "omp" if passive_pool() else "workqueue"
 
 
 @contextmanager
 def rollout_threads() -> Iterator[None]:
-    """Run the enclosed rollouts with ``GPRL_ROLLOUT_THREADS`` torch threads (default 1)."""
+    """Run the enclosed rollouts with ``GPRL_ROLLOUT_THREADS`` torch threads (default: torch's
+    own count on a passive pool, else 1)."""
+    import torch
+
     previous = torch.get_num_threads()
-    wanted = _from_environment("GPRL_ROLLOUT_THREADS", 1)
+    wanted = _from_environment("GPRL_ROLLOUT_THREADS", previous if passive_pool() else 1)
     if wanted != previous:
         torch.set_num_threads(wanted)
     try:

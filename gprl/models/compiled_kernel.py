@@ -29,9 +29,10 @@ from gprl.threads import configure_numba_layer, kernel_threads
 
 ROWS_PER_BLOCK = 256  # measured: 64 rows ran ~1.6x and 1024 rows ~1.2x slower (2-core AVX-512)
 TASKS = 64  # groups of blocks handed to the threads; each allocates its scratch once
-# Only the value-safe fast-math flags: reassociation and fused multiply-add, so the row loops
-# vectorise; no "nnan"/"ninf", so nan and inf propagate as in the torch kernel.
-_FAST_MATH = {"reassoc", "contract", "nsz", "arcp"}
+# Only value-safe fast-math flags: fused multiply-add, so the row loops vectorise; no
+# "nnan"/"ninf", so nan and inf propagate as in the torch kernel.
+# No "reassoc" either: each output is summed in a fixed order, whatever the vector width.
+_FAST_MATH = {"contract", "nsz", "arcp"}
 
 
 def available() -> bool:
@@ -59,6 +60,7 @@ class CompiledMLPs:
         self.n_nets = int(weights[0].shape[0])
         self.sizes = np.array([weights[0].shape[2], *(w.shape[1] for w in weights)], dtype=np.int64)
         widest = int(self.sizes.max())
+        self.width = widest
         n_layers = len(weights)
         self.weights = np.zeros((n_layers, self.n_nets, widest, widest), dtype=np.float32)
         self.biases = np.zeros((n_layers, self.n_nets, widest), dtype=np.float32)
@@ -86,36 +88,44 @@ class CompiledMLPs:
         if n_rows == 0:
             return output
         add = residual is not None
-        _kernel()(
+        _kernel(self.width)(
             first.numpy(), second.numpy(), self.input_low, self.input_high,
-            self.weights, self.biases, self.sizes,
+            self.weights, self.biases,
             residual.numpy() if add else output.numpy(), add, output.numpy(),
         )
         return output
 
 
 @lru_cache(maxsize=None)
-def _kernel() -> Any:
-    """Compile the kernel on first use (a few seconds; numba caches it on disk afterwards)."""
+def _kernel(width: int) -> Any:
+    """Compile the kernel for nets at most ``width`` wide (a few seconds, once per width).
+
+    ``width`` is a compile-time constant, so LLVM unrolls the loop over a node's inputs and
+    keeps each output's accumulator in a register while it vectorises over the block's rows:
+    one load per multiply-add instead of a load, a multiply-add and a store. Narrower layers
+    are zero-padded to ``width``; padded terms add exact zeros, and every output is still
+    summed bias first, then input 0, 1, ... (no reassociation), so the results are those of
+    the layer-by-layer loop this replaced, bit for bit.
+    """
     from numba import njit, prange
 
     rows = ROWS_PER_BLOCK  # compile-time constants: LLVM vectorises the row loops
+    wide = width
 
     @njit(parallel=True, fastmath=_FAST_MATH, cache=True, nogil=True)
-    def stacked_mlps(first, second, low, high, weights, biases, sizes, residual, add, out):
+    def stacked_mlps(first, second, low, high, weights, biases, residual, add, out):
         n_rows = first.shape[0]
         n_first, n_second = first.shape[1], second.shape[1]
         n_layers = weights.shape[0]
         n_nets = weights.shape[1]
-        widest = weights.shape[2]
         n_blocks = (n_rows + rows - 1) // rows
         # One task per group of blocks, so that each task allocates its scratch once.
         n_tasks = min(n_blocks, TASKS)
         per_task = (n_blocks + n_tasks - 1) // n_tasks
         for task in prange(n_tasks):
-            inputs = np.zeros((sizes[0], rows), dtype=np.float32)
-            even = np.empty((widest, rows), dtype=np.float32)
-            odd = np.empty((widest, rows), dtype=np.float32)
+            inputs = np.zeros((wide, rows), dtype=np.float32)  # rows past the inputs stay 0
+            even = np.zeros((wide, rows), dtype=np.float32)
+            odd = np.zeros((wide, rows), dtype=np.float32)
             for block in range(task * per_task, min(n_blocks, (task + 1) * per_task)):
                 start = block * rows
                 count = min(rows, n_rows - start)
@@ -127,25 +137,24 @@ def _kernel() -> Any:
                         inputs[j, r] = min(max(second[start + r, k], low[j]), high[j])
                 for net in range(n_nets):
                     source = inputs
-                    for layer in range(n_layers):
+                    for layer in range(n_layers - 1):  # hidden layers, ReLU
                         target = even if layer % 2 == 0 else odd
-                        last = layer == n_layers - 1
-                        for j in range(sizes[layer + 1]):
+                        for j in range(wide):
                             bias = biases[layer, net, j]
                             for r in range(rows):
-                                target[j, r] = bias
-                            for k in range(sizes[layer]):
-                                w = weights[layer, net, j, k]
-                                for r in range(rows):
-                                    target[j, r] += w * source[k, r]
-                            if not last:
-                                for r in range(rows):
-                                    target[j, r] = max(target[j, r], 0.0)
+                                total = bias
+                                for k in range(wide):
+                                    total += weights[layer, net, j, k] * source[k, r]
+                                target[j, r] = max(total, 0.0)
                         source = target
+                    last = n_layers - 1  # one linear output per net
+                    bias = biases[last, net, 0]
                     for r in range(count):
-                        value = source[0, r]
+                        total = bias
+                        for k in range(wide):
+                            total += weights[last, net, 0, k] * source[k, r]
                         if add:
-                            value += residual[start + r, net]
-                        out[start + r, net] = value
+                            total += residual[start + r, net]
+                        out[start + r, net] = total
 
     return stacked_mlps
