@@ -12,6 +12,9 @@ Three records, all from one run on this machine so that their ratios mean someth
   timed on a sample and scaled to the same number of evaluations;
 * ``balancing_population``: the same for a population of distinct balancing policies, the
   expensive late-generation case where every live rollout runs the whole horizon;
+* ``paper_generation`` (CPB and MC) and ``under_load``: late-generation paper
+  generations with the paper's local search, idle and beside a busy process
+  (:mod:`gprl.cli.bench_paper`);
 * ``fitness_cache``: the share of requested evaluations the cache answered.
 """
 
@@ -71,6 +74,7 @@ def run_benchmarks(*, quick: bool = False, n_generations: int = 3, seed: int = 0
         **_machine(),
     }
     yield {"record": "balancing_population", **_time_balancing(model, search, sizes, seed), **_machine()}
+    yield from late_generation_records(quick=quick, seed=seed)
     stats = search.fitness_stats_
     requested = stats.n_cache_hits + stats.n_evaluations + stats.n_duplicates
     yield {
@@ -81,6 +85,21 @@ def run_benchmarks(*, quick: bool = False, n_generations: int = 3, seed: int = 0
         "n_evaluations": stats.n_evaluations,
         "hit_rate": (stats.n_cache_hits + stats.n_duplicates) / requested if requested else 0.0,
     }
+
+
+def late_generation_records(*, quick: bool, seed: int) -> Iterator[dict[str, Any]]:
+    """``paper_generation`` for CPB and MC, then ``under_load`` on the CPB run (see bench_paper)."""
+    from gprl.cli.bench_paper import late_run, paper_generation_record, under_load_record
+
+    evolve = {"evolve_generations": 2 if quick else 50, "evolve_start_states": 10 if quick else 50}
+    sample = {"naive_individuals": 2 if quick else 10, "naive_start_states": 2 if quick else 30}
+    cart_pole = None
+    for benchmark in (CART_POLE, "gprl/MountainCar-v0"):
+        run = late_run(benchmark, quick=quick, seed=seed, **evolve)
+        yield {**paper_generation_record(run, evolved_generations=evolve["evolve_generations"],
+                                         n_generations=1 if quick else 3, **sample), **_machine()}
+        cart_pole = cart_pole or run
+    yield {**under_load_record(cart_pole, rounds=1 if quick else 2), **_machine()}
 
 
 def _sizes(quick: bool) -> dict[str, Any]:

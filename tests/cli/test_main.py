@@ -177,9 +177,16 @@ def test_bench_quick_prints_one_json_record_per_measurement(capsys):
     assert main(["bench", "--quick", "--generations", "1"]) == 0
     records = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
     assert [r["record"] for r in records] == [
-        "model_step", "kernel_backends", "generation", "balancing_population", "fitness_cache"
+        "model_step", "kernel_backends", "generation", "balancing_population", "paper_generation",
+        "paper_generation", "under_load", "fitness_cache",
     ]
-    step, backends, generation, _, cache = records
+    step, backends, generation, _, cart_pole, mountain_car, load, cache = records
+    for paper in (cart_pole, mountain_car):  # the field names other tools read
+        assert paper["seconds_per_generation"] > 0 and paper["speedup_vs_naive_deap"] > 1
+        assert paper["evaluations_per_generation"] > 0 and paper["rows_per_generation"] > 0
+    assert [cart_pole["benchmark"], mountain_car["benchmark"]] == ["gprl/CartPole-v0", "gprl/MountainCar-v0"]
+    assert load["idle_seconds"] > 0 and load["loaded_seconds"] > 0
+    assert load["ratio"] == load["loaded_seconds"] / load["idle_seconds"]
     assert step["rows_per_second"] > 0 and 0 < step["fraction_of_matmul_peak"] < 1
     assert step["kernel_backend"] == backends["default_backend"] == "compiled"
     assert backends["compiled_seconds_per_step"] > 0 and backends["torch_seconds_per_step"] > 0
