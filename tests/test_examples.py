@@ -175,3 +175,22 @@ def test_tutorial_notebook_is_committed_without_outputs() -> None:
     assert notebook["nbformat"] == 4
     assert code_cells
     assert all(cell["outputs"] == [] and cell["execution_count"] is None for cell in code_cells)
+
+
+def test_local_search_ablation_shares_one_model_and_resumes(tmp_path: Path) -> None:
+    ablation = load_example("local_search_ablation")
+    arguments = ["--quick", "--out", str(tmp_path), "--benchmarks", "mountain-car", "--seeds", "0", "1"]
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert ablation.main(arguments) == 0
+    runs = pd.read_csv(tmp_path / "runs.csv")
+    assert sorted(zip(runs["variant"], runs["seed"])) == [("paper", 0), ("paper", 1), ("tournament", 0), ("tournament", 1)]
+    slug = tmp_path / gprl.envs.registry.get_benchmark("mountain-car").slug
+    weights = {(slug / name / "model" / "weights.pt").read_bytes()
+               for name in ("shared", "paper-seed0", "paper-seed1", "tournament-seed0", "tournament-seed1")}
+    assert len(weights) == 1  # every run scored on the one world model
+    summary = pd.read_csv(tmp_path / "summary.csv")
+    assert set(summary["variant"]) == {"paper", "tournament"} and (summary["n_seeds"] <= 2).all()
+    before = (slug / "paper-seed0" / "front.json").stat().st_mtime_ns
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert ablation.main(arguments) == 0  # finished runs are read back, not rerun
+    assert (slug / "paper-seed0" / "front.json").stat().st_mtime_ns == before
