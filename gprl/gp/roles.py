@@ -109,7 +109,9 @@ class MutationOperator(Protocol):
     calls ``mutation(original, rng)`` for a list of proposals (fitness invalid), evaluates
     all proposals of the generation in one batch, then calls
     ``mutation.select_improvement(original, proposals)`` and puts a copy of the returned
-    individual (the original or one of the proposals) into the next population.
+    individual (the original or one of the proposals) into the next population. Proposals
+    of the original's complexity that provably cannot beat it (their return bound fell to
+    the original's fitness) are stopped unfinished and not passed: they could not be chosen.
     """
 
     def __call__(self, individual: PolicyIndividual,
