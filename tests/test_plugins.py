@@ -286,10 +286,14 @@ def test_mutation_subclass_chosen_by_name_proposes_and_picks_for_the_search(fake
     assert mutation.selected == mutation.proposed
 
 
-def test_selection_subclass_chosen_by_name_selects_for_every_role(fake_distribution, mountain_car):
-    gprl.GPRL(operators={"selection": "counting-selection"}, **SMALL).fit(*mountain_car)
-    # crossover, reproduction, cancellation and mutation each select once per generation
-    assert len(fake_distribution.CountingSelection.calls) == 4 * SMALL["n_generations"]
+@pytest.mark.parametrize(("local_search", "calls_per_generation"), [("best", 2), ("tournament", 4)])
+def test_selection_subclass_chosen_by_name_selects_for_every_role(fake_distribution, mountain_car, local_search,
+                                                                  calls_per_generation):
+    fake_distribution.CountingSelection.calls.clear()
+    gprl.GPRL(operators={"selection": "counting-selection"}, local_search=local_search, **SMALL).fit(*mountain_car)
+    # crossover and reproduction select once per generation; cancellation and mutation too with
+    # tournament local search (the paper's takes the best instead)
+    assert len(fake_distribution.CountingSelection.calls) == calls_per_generation * SMALL["n_generations"]
 
 
 @pytest.mark.parametrize(

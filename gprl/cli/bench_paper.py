@@ -57,6 +57,7 @@ def paper_generation_record(run: Any, *, evolved_generations: int, n_generations
                             naive_start_states: int) -> dict[str, Any]:
     """Time ``n_generations`` late generations and the naive DEAP approach on their population."""
     stats = run.fitness.stats
+    started = stats.as_dict()
     seconds, evaluations, rows, pruned = [], [], [], []
     for _ in range(n_generations):
         before = (stats.n_evaluations, stats.n_pruned, stats.n_rows_stepped)
@@ -92,7 +93,9 @@ def paper_generation_record(run: Any, *, evolved_generations: int, n_generations
         "naive_deap_sample": {key: naive[key] for key in ("individuals", "start_states", "seconds")},
         "speedup_vs_naive_deap": naive_per_generation / per_generation,
         "target_seconds_per_generation": TARGET_SECONDS.get(benchmark),
-        "fitness_seconds": {key: round(value, 4) for key, value in stats.as_dict().items() if key.startswith("seconds")},
+        # where the timed generations' fitness time went (their sum, not per generation)
+        "fitness_seconds": {key: round(value - started[key], 4) for key, value in stats.as_dict().items()
+                            if key.startswith("seconds")},
     }
 
 
