@@ -48,8 +48,7 @@ def late_run(benchmark: str, *, quick: bool, seed: int, evolve_generations: int,
     search = gprl.GPRL(**options)
     search._validate()
     run = SearchRun(search, model, data, None)
-    run.population = [individual.copy(keep_fitness=False) for individual in evolved.population_]
-    run._evaluate(run.population)  # the paper's start states: fitness of the evolved population
+    run.initialise(evolved.population_)  # scored afresh on the paper's start states
     return run
 
 

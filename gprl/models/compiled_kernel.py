@@ -58,9 +58,8 @@ class CompiledMLPs:
         input_high: np.ndarray,
     ) -> None:
         self.n_nets = int(weights[0].shape[0])
-        self.sizes = np.array([weights[0].shape[2], *(w.shape[1] for w in weights)], dtype=np.int64)
-        widest = int(self.sizes.max())
-        self.width = widest
+        widest = max(int(weights[0].shape[2]), *(int(w.shape[1]) for w in weights))
+        self.width = widest  # the kernel is compiled for this width
         n_layers = len(weights)
         self.weights = np.zeros((n_layers, self.n_nets, widest, widest), dtype=np.float32)
         self.biases = np.zeros((n_layers, self.n_nets, widest), dtype=np.float32)

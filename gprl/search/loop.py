@@ -141,10 +141,14 @@ class SearchRun:
         observations = np.concatenate([self.start_states[:500], pool[data_rows]])
         return policy_inputs(observations, self.normalization)
 
-    def initialise(self) -> None:
-        """Draw and score the first population (generation 0)."""
+    def initialise(self, population: Sequence[PolicyIndividual] | None = None) -> None:
+        """Draw (or take copies of ``population``) and score the first population (generation 0)."""
         started = time.perf_counter()
-        self.population = [self.new_random(self.primitive_set, self.rng, self.n_actions) for _ in range(self.search.population_size)]
+        if population is not None:
+            self.population = [individual.copy(keep_fitness=False) for individual in population]
+        else:
+            self.population = [self.new_random(self.primitive_set, self.rng, self.n_actions)
+                               for _ in range(self.search.population_size)]
         self._evaluate(self.population)
         self._finish_generation(started)
 
