@@ -31,6 +31,9 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
+from gprl.search import programs
+from gprl.search.programs import TreePrograms
+
 BOOL_TERMINALS = {"true": 1.0, "false": 0.0}
 SHARED = -1  # slot group of nodes that read no input (constants and their combinations)
 
@@ -212,8 +215,26 @@ class CompiledPopulation:
         return buffer.index_select(0, self._root_slots)
 
 
-def _is_bool_type(kind: Any) -> bool:
+def is_bool_type(kind: Any) -> bool:
+    """Whether a DEAP argument type is ``bool`` (booleans live in the float buffer as 0/1)."""
     return kind is bool or getattr(kind, "__name__", None) == "bool"
+
+
+@dataclass(frozen=True)
+class _Recipe:
+    """How to intern a tree of one *shape* (its node names in prefix order), worked out once.
+
+    Local-search copies of a policy differ only in their constants, so a generation's
+    ten thousand copies share about a hundred shapes: everything that depends on the shape
+    alone (which leaf is which variable, each operation's children, height and whether it
+    reads an input) is computed for the first tree of a shape and replayed for the others.
+    """
+
+    variables: tuple[tuple[int, int], ...]  # (prefix position, input column)
+    constants: tuple[int, ...]  # positions of numeric constants (their values differ per tree)
+    fixed: tuple[tuple[int, float], ...]  # (position, value) of boolean terminals
+    # In evaluation order: (position, name, child positions, boolean flags, height, reads an input).
+    operations: tuple[tuple[int, str, tuple[int, ...], tuple[bool, ...], int, bool], ...]
 
 
 class _TableBuilder:
@@ -227,7 +248,7 @@ class _TableBuilder:
         self.groups: list[int] = []
         # Per distinct node: None for leaves, else (name, children, boolean argument flags).
         self.operations: list[tuple[str, tuple[int, ...], tuple[bool, ...]] | None] = []
-        self._flags: dict[str, tuple[bool, ...]] = {}
+        self._recipes: dict[tuple[str, ...], _Recipe] = {}
 
     def _intern(self, key: tuple, height: int, group: int, operation: tuple | None) -> int:
         node = self.node_of_key.get(key)
@@ -240,48 +261,72 @@ class _TableBuilder:
             self.operations.append(operation)
         return node
 
-    def _leaf(self, node: Any, group: int) -> int:
-        value = getattr(node, "value", None)
-        column = self.variable_column.get(value) if isinstance(value, str) else None
-        if column is None:
-            column = self.variable_column.get(node.name)
-        if column is not None:
-            return self._intern(("variable", group, column), 0, group, None)
-        if node.name in BOOL_TERMINALS:
-            constant = BOOL_TERMINALS[node.name]
-        else:
-            try:
-                constant = float(value)
-            except (TypeError, ValueError):
-                raise ValueError(
-                    f"terminal {node.name!r} (value {value!r}) is neither a variable of the primitive "
-                    f"set ({', '.join(self.variable_column)}) nor a numeric constant; add it to "
-                    "variable_names or give it a float value."
-                ) from None
-        return self._intern(("constant", constant), 0, SHARED, None)
-
     def add_tree(self, tree: Sequence[Any], group: int) -> int:
         """Intern every node of ``tree`` (prefix order); return the root's node id."""
-        stack: list[int] = []
-        for node in reversed(tree):
+        shape = tuple(node.name for node in tree)
+        recipe = self._recipes.get(shape)
+        if recipe is None:
+            recipe = self._recipes[shape] = self._recipe(tree)
+        intern = self._intern
+        ids: list[int] = [0] * len(shape)
+        for position, column in recipe.variables:
+            ids[position] = intern(("variable", group, column), 0, group, None)
+        for position in recipe.constants:
+            ids[position] = intern(("constant", constant_value(tree[position], self.variable_column)), 0, SHARED, None)
+        for position, value in recipe.fixed:
+            ids[position] = intern(("constant", value), 0, SHARED, None)
+        for position, name, child_positions, flags, height, reads_input in recipe.operations:
+            children = tuple([ids[child] for child in child_positions])
+            ids[position] = intern(("operation", name, children), height, group if reads_input else SHARED,
+                                   (name, children, flags))
+        return ids[0]
+
+    def _recipe(self, tree: Sequence[Any]) -> _Recipe:
+        """Classify the leaves of ``tree`` and order its operations; check it is one prefix expression."""
+        variables, constants, fixed, operations = [], [], [], []
+        stack: list[tuple[int, int, bool]] = []  # (position, height, reads an input)
+        for position in range(len(tree) - 1, -1, -1):
+            node = tree[position]
             arity = node.arity
             if arity == 0:
-                stack.append(self._leaf(node, group))
+                value = getattr(node, "value", None)
+                column = self.variable_column.get(value) if isinstance(value, str) else None
+                if column is None:
+                    column = self.variable_column.get(node.name)
+                if column is not None:
+                    variables.append((position, column))
+                elif node.name in BOOL_TERMINALS:
+                    fixed.append((position, BOOL_TERMINALS[node.name]))
+                else:
+                    constant_value(node, self.variable_column)  # raises for a terminal that is neither
+                    constants.append(position)
+                stack.append((position, 0, column is not None))
                 continue
             if len(stack) < arity:
                 raise ValueError(f"tree {tree} is not a valid prefix expression: {node.name!r} lacks arguments.")
-            children = tuple(stack.pop() for _ in range(arity))
-            name = node.name
-            flags = self._flags.get(name)
-            if flags is None:
-                argument_types = getattr(node, "args", None) or [float] * arity
-                flags = self._flags[name] = tuple(_is_bool_type(kind) for kind in argument_types)
-            height = 1 + max(self.heights[child] for child in children)
-            node_group = max(self.groups[child] for child in children)  # SHARED unless an input is read
-            stack.append(self._intern(("operation", name, children), height, node_group, (name, children, flags)))
+            children = [stack.pop() for _ in range(arity)]
+            argument_types = getattr(node, "args", None) or [float] * arity
+            flags = tuple(is_bool_type(kind) for kind in argument_types)
+            height = 1 + max(child[1] for child in children)
+            reads_input = any(child[2] for child in children)  # else SHARED: constants only
+            operations.append((position, node.name, tuple(child[0] for child in children), flags, height, reads_input))
+            stack.append((position, height, reads_input))
         if len(stack) != 1:
             raise ValueError(f"tree {tree} is not a single prefix expression ({len(stack)} roots).")
-        return stack[0]
+        return _Recipe(tuple(variables), tuple(constants), tuple(fixed), tuple(operations))
+
+
+def constant_value(node: Any, variable_column: Mapping[str, int]) -> float:
+    """A constant leaf's value; a terminal that is neither a variable nor a number is refused."""
+    value = getattr(node, "value", None)
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"terminal {node.name!r} (value {value!r}) is neither a variable of the primitive "
+            f"set ({', '.join(variable_column)}) nor a numeric constant; add it to "
+            "variable_names or give it a float value."
+        ) from None
 
 
 def compile_population(
@@ -291,8 +336,9 @@ def compile_population(
     input_index: Sequence[int] | np.ndarray | None = None,
     dtype: torch.dtype = torch.float32,
     device: torch.device | str | None = None,
-) -> CompiledPopulation:
-    """Compile ``trees`` into one :class:`CompiledPopulation`.
+    backend: str = "auto",
+) -> CompiledPopulation | TreePrograms:
+    """Compile ``trees`` into one :class:`CompiledPopulation`, or :class:`~gprl.search.programs.TreePrograms`.
 
     Args:
         trees: prefix-ordered trees (``deap.gp.PrimitiveTree`` or any sequence of nodes
@@ -303,6 +349,10 @@ def compile_population(
             ``(n_groups, n_rows, n_inputs)``); ``None`` means all trees share one.
         dtype: float32 by default; float64 for reference checks.
         device: where the buffer lives (a world model's ``device``).
+        backend: ``"auto"``: on the CPU in float32 with numba installed, register programs
+            (:mod:`gprl.search.programs`: the same values bit for bit, several times faster
+            on large populations), else this module's node table; ``"torch"``: the node
+            table; ``"programs"``: the programs, or an error where they cannot run.
 
     Raises:
         ValueError: a tree uses a name the primitive set does not define.
@@ -317,11 +367,28 @@ def compile_population(
                 f"input_index must hold one non-negative slab index per tree ({len(trees)}), "
                 f"got shape {groups.shape}."
             )
+    n_groups = int(groups.max()) + 1 if len(groups) else 1
+    if _programs_backend(backend, dtype, device):
+        return programs.compile_programs(trees, groups, primitive_set, n_groups=n_groups)
     builder = _TableBuilder(primitive_set)
     roots = [builder.add_tree(tree, int(group)) for tree, group in zip(trees, groups.tolist())]
-    n_groups = int(groups.max()) + 1 if len(groups) else 1
     layout = _layout(builder, np.asarray(roots, dtype=np.int64), groups, primitive_set, n_groups)
     return CompiledPopulation(layout, dtype=dtype, device=device)
+
+
+BACKENDS = ("auto", "torch", "programs")
+
+
+def _programs_backend(backend: str, dtype: torch.dtype, device: torch.device) -> bool:
+    """Whether trees go to the program kernel (where they can run there exactly)."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {', '.join(map(repr, BACKENDS))}, got {backend!r}.")
+    if backend == "torch":
+        return False
+    usable = device.type == "cpu" and dtype == torch.float32 and programs.available()
+    if backend == "programs" and not usable:
+        raise ValueError(f"the program kernel needs numba, the CPU and float32; got {device}, {dtype}.")
+    return usable
 
 
 def _layout(

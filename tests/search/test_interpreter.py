@@ -115,8 +115,8 @@ def test_each_tree_reads_its_own_input_slab(primitive_set):
 
 def test_identical_trees_share_their_nodes(primitive_set):
     tree = gp.PrimitiveTree.from_string("add(mul(theta, rho), mul(theta, rho))", primitive_set.pset)
-    single = compile_population([tree], primitive_set)
-    many = compile_population([tree] * 50, primitive_set)
+    single = compile_population([tree], primitive_set, backend="torch")
+    many = compile_population([tree] * 50, primitive_set, backend="torch")
     assert many.n_slots == single.n_slots == 4  # theta, rho, mul, add: the repeated mul once
     inputs = torch.tensor([[1.0, 0.0, 3.0, 0.0]])
     assert torch.equal(many.evaluate(inputs), torch.full((50, 1), 6.0))
@@ -146,7 +146,7 @@ def test_chunked_evaluation_matches_one_pass(primitive_set):
     rng = np.random.default_rng(3)
     trees = [random_tree(primitive_set, rng, max_depth=4) for _ in range(20)]
     inputs = torch.from_numpy(random_inputs(rng, 100, dtype=np.float32))
-    population = compile_population(trees, primitive_set)
+    population = compile_population(trees, primitive_set, backend="torch")
     whole = population.evaluate(inputs)
     assert torch.equal(population.evaluate(inputs, max_elements=population.n_slots * 7), whole)
 

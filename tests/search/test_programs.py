@@ -1,0 +1,96 @@
+"""The program kernel computes every tree exactly as the torch node table does."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from deap import gp
+
+from gprl.gp.primitive import Primitive
+from gprl.gp.primitive_set import default_primitive_set
+from gprl.search import programs
+from gprl.search.interpreter import compile_population
+from tests.search.test_interpreter import VARIABLES, random_inputs, random_tree
+
+pytestmark = pytest.mark.skipif(not programs.available(), reason="the program kernel needs numba")
+
+EDGE_VALUES = [0.0, -0.0, 1e-6, -1e-6, 9.999999e-7, 1.0000001e-6, np.inf, -np.inf, np.nan, 3e38, -3e38, 1e-45]
+
+
+def _primitive_set_with_user_nodes():
+    primitive_set = default_primitive_set(VARIABLES)
+    primitive_set.add_primitive(Primitive("square", (float,), float, np.square, torch.square, lambda a: a**2, complexity=2))
+    primitive_set.add_primitive(Primitive("positive", (float,), bool, lambda a: a > 0, lambda a: a > 0,
+                                          lambda a: a > 0, complexity=2))
+    return primitive_set
+
+
+def _same(first: torch.Tensor, second: torch.Tensor) -> bool:
+    """Bit for bit, except that any NaN equals any NaN (the rollout only asks whether a value is finite)."""
+    return bool(((first.view(torch.int32) == second.view(torch.int32)) | (first.isnan() & second.isnan())).all())
+
+
+def _inputs(rng, n_slabs: int, n_rows: int) -> torch.Tensor:
+    slabs = np.stack([random_inputs(rng, n_rows, dtype=np.float32) for _ in range(n_slabs)])
+    edges = np.asarray(EDGE_VALUES, dtype=np.float32)
+    slabs[:, : len(edges)] = edges[rng.integers(len(edges), size=(n_slabs, len(edges), len(VARIABLES)))]
+    return torch.from_numpy(slabs)
+
+
+def test_programs_match_the_node_table_bit_for_bit_on_random_trees_and_edge_values():
+    primitive_set = _primitive_set_with_user_nodes()
+    rng = np.random.default_rng(0)
+    trees = [random_tree(primitive_set, rng, max_depth=6) for _ in range(600)]
+    groups = np.arange(len(trees)) // 3
+    inputs = _inputs(rng, int(groups.max()) + 1, 40)
+    table = compile_population(trees, primitive_set, input_index=groups, backend="torch")
+    compiled = compile_population(trees, primitive_set, input_index=groups)
+    assert isinstance(compiled, programs.TreePrograms)
+    assert compiled.tables.n_externals > 0 and compiled.tables.n_levels > 2  # tanh, square, positive, nested
+    assert _same(compiled.evaluate(inputs), table.evaluate(inputs))
+
+
+def test_copies_that_differ_in_their_constants_share_a_shape_and_keep_their_own_constants():
+    primitive_set = default_primitive_set(VARIABLES)
+    trees = [gp.PrimitiveTree.from_string(f"tanh(add(mul(theta, {c}), div(rho, {c / 3})))", primitive_set.pset)
+             for c in (0.5, 1.5, -2.0, 7.0)]
+    inputs = torch.tensor([[1.0, 2.0, 3.0, 4.0], [-1.0, 0.0, 0.5, 2.0]])
+    compiled = compile_population(trees, primitive_set)
+    constants = [np.float32(c) for c in (0.5, 1.5, -2.0, 7.0)]
+    expected = torch.stack([torch.tanh(inputs[:, 0] * c + inputs[:, 2] / np.float32(float(c) / 3)) for c in constants])
+    assert _same(compiled.evaluate(inputs), compile_population(trees, primitive_set, backend="torch").evaluate(inputs))
+    torch.testing.assert_close(compiled.evaluate(inputs), expected)
+
+
+def test_subsets_of_subsets_match_the_node_table():
+    primitive_set = _primitive_set_with_user_nodes()
+    rng = np.random.default_rng(1)
+    n_actions = 2
+    trees = [random_tree(primitive_set, rng, max_depth=5) for _ in range(200 * n_actions)]
+    groups = np.arange(len(trees)) // n_actions
+    inputs = _inputs(rng, 200, 16)
+    table = compile_population(trees, primitive_set, input_index=groups, backend="torch")
+    compiled = compile_population(trees, primitive_set, input_index=groups)
+    for size in (120, 50, 7):
+        keep = np.sort(rng.choice(table.n_groups, size=size, replace=False))
+        table, compiled, inputs = table.subset(keep), compiled.subset(keep), inputs[keep]
+        assert compiled.n_trees == table.n_trees == size * n_actions
+        assert _same(compiled.evaluate(inputs), table.evaluate(inputs))
+
+
+def test_a_replaced_builtin_runs_its_own_torch_form_not_the_builtin():
+    primitive_set = default_primitive_set(("x",), exclude=["add"])
+    primitive_set.add_primitive(Primitive("add", (float, float), float, lambda a, b: a + 2 * b,
+                                          lambda a, b: a + 2 * b, lambda a, b: a + 2 * b, complexity=1))
+    tree = gp.PrimitiveTree.from_string("add(x, 1.5)", primitive_set.pset)
+    assert compile_population([tree], primitive_set).evaluate(torch.tensor([[1.0]])).tolist() == [[4.0]]
+
+
+def test_the_programs_backend_refuses_what_it_cannot_run_exactly():
+    primitive_set = default_primitive_set(VARIABLES)
+    tree = gp.PrimitiveTree.from_string("add(theta, rho)", primitive_set.pset)
+    with pytest.raises(ValueError, match="float32"):
+        compile_population([tree], primitive_set, dtype=torch.float64, backend="programs")
+    with pytest.raises(ValueError, match="backend must be one of"):
+        compile_population([tree], primitive_set, backend="gpu")
