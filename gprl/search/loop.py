@@ -230,10 +230,16 @@ class SearchRun:
         fitness at that complexity, so neither the population nor the front can change.
         """
         copies, must_beat, complexities = [], [], []
+        # A node's weight follows from its name, so copies of one shape (most are: terminal
+        # mutation changes constants) share their complexity; ten thousand copies, ~a hundred shapes.
+        by_shape: dict[tuple[str, ...], float] = {}
         for original, batch in zip(originals, proposals):
             level = individual_complexity(original, self.weights)
             for copy in batch:
-                complexity = individual_complexity(copy, self.weights)
+                shape = tuple([node.name for tree in copy for node in tree])
+                complexity = by_shape.get(shape)
+                if complexity is None:
+                    complexity = by_shape[shape] = individual_complexity(copy, self.weights)
                 copies.append(copy)
                 complexities.append(complexity)
                 must_beat.append(fitness_value(original) if complexity == level else -math.inf)

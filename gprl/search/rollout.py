@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import torch
 
+from gprl.search import step_kernels
 from gprl.search.inputs import InputColumns
 from gprl.search.interpreter import CompiledPopulation, compile_population
 from gprl.threads import rollout_threads
@@ -84,6 +85,10 @@ class PopulationRollout:
         self.n_actions = len(model.action_names)
         self._action_low = torch.as_tensor(model.action_low, dtype=dtype, device=device)
         self._action_high = torch.as_tensor(model.action_high, dtype=dtype, device=device)
+        # One pass per side of the model call instead of torch's ~20 (CPU, float32, compact only).
+        self._compiled_bookkeeping = (compact and device.type == "cpu" and dtype == torch.float32
+                                      and step_kernels.available())
+        self._action_bounds = (self._action_low.cpu().numpy(), self._action_high.cpu().numpy())
         discounts = gamma ** np.arange(horizon, dtype=np.float64)
         self._discounts = discounts.tolist()
         # tail[t]: discount mass of the steps after t, earned by a frozen rollout's repeated reward.
@@ -190,6 +195,9 @@ class PopulationRollout:
         self.stats.seconds_interpreter += time.perf_counter() - started
         actions = raw.view(n_block, self.n_actions, n_columns).transpose(1, 2).reshape(-1, self.n_actions)
         flat_states = block.states.view(n_block * n_columns, *state_shape)
+        if self._compiled_bookkeeping:
+            self._advance_compiled(block, actions, flat_states, step, rollout)
+            return
 
         every_row = block.n_active == n_block * n_columns  # then no gather and no scatter
         rows = None if every_row else block.active.view(-1).nonzero().squeeze(1)
@@ -225,6 +233,23 @@ class PopulationRollout:
             bad_rows = bad.nonzero().squeeze(1) if every_row else rows[bad]
             rollout.invalid[block.policy_ids[bad_rows // n_columns]] = True
             block.active &= ~rollout.invalid[block.policy_ids].unsqueeze(1)
+
+    def _advance_compiled(self, block: _Block, actions: torch.Tensor, flat_states: torch.Tensor, step: int,
+                          rollout: _RolloutState) -> None:
+        """``_advance`` after the interpreter, with :mod:`gprl.search.step_kernels` (same results)."""
+        state_shape = tuple(flat_states.shape[1:])
+        states = flat_states.view(len(flat_states), -1).numpy()
+        active = block.active.view(-1).numpy()
+        rows, row_states, row_actions, bad = step_kernels.gather_live_rows(
+            active, states, actions.contiguous().numpy(), self._action_bounds[0], self._action_bounds[1])
+        next_states, rewards, terminals = self._step(torch.from_numpy(row_states).view(len(rows), *state_shape),
+                                                     torch.from_numpy(row_actions))
+        step_kernels.book_step(
+            rows, next_states.reshape(len(rows), -1).contiguous().numpy(), rewards.numpy(),
+            terminals.contiguous().numpy(), bad, states, active, block.global_rows.view(-1).numpy(),
+            block.policy_ids.numpy(), rollout.returns.numpy(), rollout.invalid.numpy(),
+            self._discounts[step], self._tails[step],
+        )
 
 
 @dataclass(frozen=True)
@@ -280,7 +305,11 @@ class _Block:
         which of the old block's policies remain.
         """
         self.kept_policies = None
-        columns_alive = self.active.any(0)
+        if self.active.device.type == "cpu" and step_kernels.available():  # one pass instead of two reductions
+            columns, policies = step_kernels.live_columns_and_policies(self.active.numpy())
+            columns_alive, policies_alive = torch.from_numpy(columns), torch.from_numpy(policies)
+        else:
+            columns_alive, policies_alive = self.active.any(0), self.active.any(1)
         n_columns = int(columns_alive.sum())
         if n_columns == 0:
             return False
@@ -289,7 +318,6 @@ class _Block:
             self.active, self.states = self.active[:, columns_alive], self.states[:, columns_alive]
             self.start_ids = self.start_ids[columns_alive]
             changed = True
-        policies_alive = self.active.any(1)
         if int(policies_alive.sum()) <= 0.75 * len(self.policy_ids):
             self.active, self.states = self.active[policies_alive], self.states[policies_alive]
             self.policy_ids = self.policy_ids[policies_alive]

@@ -365,3 +365,38 @@ def test_nothing_is_pruned_without_a_reward_bound(cart_pole):
     evaluate = ModelReturn(Unbounded(physics), starts, primitive_set=primitive_set, horizon=50, gamma=0.97)
     assert evaluate.max_reward is None
     assert np.isfinite(evaluate(population, must_beat=[0.0])).all()
+
+
+class PartlyInfiniteModel(PhysicsModel):
+    """The physics, except that a state with the cart right of 1.5 steps to infinity."""
+
+    def step(self, states: torch.Tensor, actions: torch.Tensor) -> StepResult:
+        next_states, rewards, terminals = self.physics.step(states, actions)
+        broken = next_states[:, 2] > 1.5
+        next_states = torch.where(broken.unsqueeze(1), torch.full_like(next_states, np.inf), next_states)
+        return StepResult(next_states, rewards, terminals)
+
+
+@pytest.mark.parametrize("model_class", [PhysicsModel, PartlyInfiniteModel])
+def test_compiled_bookkeeping_gives_the_torch_operations_results_bit_for_bit(cart_pole, model_class, monkeypatch):
+    from gprl.search import rollout, step_kernels
+
+    if not step_kernels.available():
+        pytest.skip("the step kernels need numba")
+    physics, primitive_set = cart_pole
+    rng = np.random.default_rng(6)
+    population = [[tree_of(f"mul({gain}, add(theta, mul({rate}, theta_dot)))", primitive_set)]
+                  for gain, rate in zip(rng.uniform(-5, 15, 30), rng.uniform(0, 1, 30))]
+    population += [[tree_of("mul(mul(1e30, 1e30), theta_dot)", primitive_set)], [tree_of("rho_dot", primitive_set)]]
+    starts = cart_pole_starts(physics, 50)
+    arguments = dict(primitive_set=primitive_set, horizon=100, gamma=0.97, cache=False, dtype=torch.float32)
+    must_beat = np.where(np.arange(len(population)) % 3 == 0, -20.0, -np.inf)  # some are pruned
+    compiled = ModelReturn(model_class(physics), starts, **arguments)
+    expected_compiled = compiled(population, must_beat=must_beat)
+    monkeypatch.setattr(rollout.step_kernels, "available", lambda: False)
+    reference = ModelReturn(model_class(physics), starts, **arguments)
+    expected = reference(population, must_beat=must_beat)
+    np.testing.assert_array_equal(expected_compiled, expected)
+    assert (compiled.n_nonfinite, compiled.stats.n_pruned) == (reference.n_nonfinite, reference.stats.n_pruned)
+    assert compiled.stats.n_rows_stepped == reference.stats.n_rows_stepped
+    assert compiled.n_nonfinite >= (2 if model_class is PartlyInfiniteModel else 1)
