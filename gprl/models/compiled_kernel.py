@@ -59,7 +59,8 @@ class CompiledMLPs:
     ) -> None:
         self.n_nets = int(weights[0].shape[0])
         widest = max(int(weights[0].shape[2]), *(int(w.shape[1]) for w in weights))
-        self.width = widest  # the kernel is compiled for this width
+        self.width = widest  # the kernel is compiled for this width ...
+        self.n_inputs = int(weights[0].shape[2])  # ... and input count
         n_layers = len(weights)
         self.weights = np.zeros((n_layers, self.n_nets, widest, widest), dtype=np.float32)
         self.biases = np.zeros((n_layers, self.n_nets, widest), dtype=np.float32)
@@ -87,7 +88,7 @@ class CompiledMLPs:
         if n_rows == 0:
             return output
         add = residual is not None
-        _kernel(self.width)(
+        _kernel(self.width, self.n_inputs)(
             first.numpy(), second.numpy(), self.input_low, self.input_high,
             self.weights, self.biases,
             residual.numpy() if add else output.numpy(), add, output.numpy(),
@@ -96,20 +97,24 @@ class CompiledMLPs:
 
 
 @lru_cache(maxsize=None)
-def _kernel(width: int) -> Any:
-    """Compile the kernel for nets at most ``width`` wide (a few seconds, once per width).
+def _kernel(width: int, n_inputs: int) -> Any:
+    """Compile the kernel for nets at most ``width`` wide on ``n_inputs`` inputs (a few
+    seconds, once per pair).
 
     ``width`` is a compile-time constant, so LLVM unrolls the loop over a node's inputs and
     keeps each output's accumulator in a register while it vectorises over the block's rows:
     one load per multiply-add instead of a load, a multiply-add and a store. Narrower layers
     are zero-padded to ``width``; padded terms add exact zeros, and every output is still
     summed bias first, then input 0, 1, ... (no reassociation), so the results are those of
-    the layer-by-layer loop this replaced, bit for bit.
+    the layer-by-layer loop this replaced, bit for bit. The first layer sums over the
+    ``n_inputs`` real inputs only (a mountain-car net has 3 of 10: 23 % fewer multiply-adds
+    per row; 16 % for cart-pole); the padding it skips would only add exact zeros.
     """
     from numba import njit, prange
 
     rows = ROWS_PER_BLOCK  # compile-time constants: LLVM vectorises the row loops
     wide = width
+    n_in = n_inputs
 
     @njit(parallel=True, fastmath=_FAST_MATH, cache=True, nogil=True)
     def stacked_mlps(first, second, low, high, weights, biases, residual, add, out):
@@ -125,6 +130,7 @@ def _kernel(width: int) -> Any:
             inputs = np.zeros((wide, rows), dtype=np.float32)  # rows past the inputs stay 0
             even = np.zeros((wide, rows), dtype=np.float32)
             odd = np.zeros((wide, rows), dtype=np.float32)
+            final = np.zeros(rows, dtype=np.float32)
             for block in range(task * per_task, min(n_blocks, (task + 1) * per_task)):
                 start = block * rows
                 count = min(rows, n_rows - start)
@@ -140,20 +146,30 @@ def _kernel(width: int) -> Any:
                         target = even if layer % 2 == 0 else odd
                         for j in range(wide):
                             bias = biases[layer, net, j]
+                            if layer == 0:  # only the real inputs: the padding would add zeros
+                                for r in range(rows):
+                                    total = bias
+                                    for k in range(n_in):
+                                        total += weights[0, net, j, k] * source[k, r]
+                                    target[j, r] = max(total, 0.0)
+                                continue
                             for r in range(rows):
                                 total = bias
                                 for k in range(wide):
                                     total += weights[layer, net, j, k] * source[k, r]
                                 target[j, r] = max(total, 0.0)
                         source = target
-                    last = n_layers - 1  # one linear output per net
+                    last = n_layers - 1  # one linear output per net, vectorised over the block ...
                     bias = biases[last, net, 0]
-                    for r in range(count):
+                    for r in range(rows):
                         total = bias
                         for k in range(wide):
                             total += weights[last, net, 0, k] * source[k, r]
+                        final[r] = total
+                    for r in range(count):  # ... then stored into its strided column
                         if add:
-                            total += residual[start + r, net]
-                        out[start + r, net] = total
+                            out[start + r, net] = final[r] + residual[start + r, net]
+                        else:
+                            out[start + r, net] = final[r]
 
     return stacked_mlps
