@@ -135,15 +135,7 @@ class CompiledPopulation:
             max_elements: the value buffer holds at most this many numbers; more rows are
                 evaluated in column chunks.
         """
-        received = tuple(inputs.shape)
-        if inputs.dim() == 2:
-            inputs = inputs.unsqueeze(0)
-        if inputs.dim() != 3 or inputs.shape[0] != self.n_groups or inputs.shape[2] != self.n_inputs:
-            raise ValueError(
-                f"inputs must have shape ({self.n_groups}, n_rows, {self.n_inputs})"
-                + (f" or (n_rows, {self.n_inputs})" if self.n_groups == 1 else "")
-                + f", got {received}."
-            )
+        inputs = programs.checked_slabs(inputs, self.n_groups, self.n_inputs)
         n_rows = inputs.shape[1]
         # (groups, rows, inputs) -> (groups * inputs, rows): each variable node is one row gather.
         columns = inputs.to(device=self.device, dtype=self.dtype).permute(0, 2, 1).reshape(-1, n_rows)

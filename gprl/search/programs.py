@@ -46,6 +46,20 @@ def available() -> bool:
     return importlib.util.find_spec("numba") is not None
 
 
+def checked_slabs(inputs: torch.Tensor, n_groups: int, n_inputs: int) -> torch.Tensor:
+    """Population inputs as ``(n_groups, n_rows, n_inputs)`` (a 2-D array is one slab), or a clear error."""
+    received = tuple(inputs.shape)
+    if inputs.dim() == 2:
+        inputs = inputs.unsqueeze(0)
+    if inputs.dim() != 3 or inputs.shape[0] != n_groups or inputs.shape[2] != n_inputs:
+        raise ValueError(
+            f"inputs must have shape ({n_groups}, n_rows, {n_inputs})"
+            + (f" or (n_rows, {n_inputs})" if n_groups == 1 else "")
+            + f", got {received}."
+        )
+    return inputs
+
+
 def exact_operations(primitives: Mapping[str, Any]) -> tuple[dict[str, int], float]:
     """The kernel's code of each primitive it computes exactly as the primitive's torch form,
     and the protected division's epsilon.
@@ -134,15 +148,7 @@ class TreePrograms:
         """
         import numba
 
-        received = tuple(inputs.shape)
-        if inputs.dim() == 2:
-            inputs = inputs.unsqueeze(0)
-        if inputs.dim() != 3 or inputs.shape[0] != self.n_groups or inputs.shape[2] != self.n_inputs:
-            raise ValueError(
-                f"inputs must have shape ({self.n_groups}, n_rows, {self.n_inputs})"
-                + (f" or (n_rows, {self.n_inputs})" if self.n_groups == 1 else "")
-                + f", got {received}."
-            )
+        inputs = checked_slabs(inputs, self.n_groups, self.n_inputs)
         tables = self.tables
         n_rows = int(inputs.shape[1])
         rows = inputs.detach().to(device="cpu", dtype=torch.float32).contiguous()
