@@ -48,6 +48,9 @@ class ExperimentSettings:
         quality: instead of gamma, γ = quality^(1/(T−1)) (the paper's formula, q = 0.05).
         local_search: ``"best"`` (the paper's) or ``"tournament"`` (see ``GPRL``).
         n_mutation_copies: copies per terminal mutation; None for N·r_a (the paper's).
+        normalize_inputs: ``"data"``, ``"none"`` or a benchmark's named constants (``"paper"``
+            for the IB); None for the default (data statistics for history models only).
+        constant_probability: chance that a new random float leaf is a constant; None: uniform.
         n_eval_start_states: real episodes scoring each front entry.
         checkpoint_every: generations between checkpoints.
         max_seconds: also stop the search after this wall time; None for no limit.
@@ -69,6 +72,8 @@ class ExperimentSettings:
     quality: float | None = None
     local_search: str = "best"
     n_mutation_copies: int | None = None
+    normalize_inputs: str | None = None
+    constant_probability: float | None = None
     n_eval_start_states: int = 1000
     checkpoint_every: int = 5
     max_seconds: float | None = None
@@ -120,6 +125,8 @@ class ExperimentSettings:
             "quality": self.quality,
             "local_search": self.local_search,
             "n_mutation_copies": self.n_mutation_copies,
+            "normalize_inputs": False if self.normalize_inputs == "none" else self.normalize_inputs,
+            "constant_probability": self.constant_probability,
             "max_seconds": self.max_seconds,
             "checkpoint_every": self.checkpoint_every,
             "seed": self.seed,

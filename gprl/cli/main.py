@@ -110,6 +110,8 @@ def _add_run(commands: argparse._SubParsersAction, handlers: object) -> None:
     run.add_argument("--quality", type=float, default=None, help="set γ = quality^(1/(T−1)) instead (the paper's formula uses 0.05)")
     run.add_argument("--local-search", choices=("best", "tournament"), default=None, help="whom cancellation and terminal mutation work on: the paper's best (default) or tournament winners")
     run.add_argument("--n-mutation-copies", type=int, default=None, help="copies per terminal mutation (default: N·r_a, the paper's)")
+    run.add_argument("--normalize-inputs", default=None, metavar="HOW", help="what policies read: 'data' (training statistics; the default for the IB), 'none', or the benchmark's named constants ('paper' for the IB)")
+    run.add_argument("--constant-probability", type=float, default=None, help="chance that a new random leaf is a constant (default: uniform over the terminals)")
     run.add_argument("--n-eval-start-states", type=int, default=None, help="real episodes scoring each front entry")
     run.add_argument("--max-seconds", type=float, default=None, help="stop the search after this wall time")
     _add_progress(run)

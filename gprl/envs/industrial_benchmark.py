@@ -29,6 +29,12 @@ from gprl.envs.generic import (
 
 IB_OBSERVATION_NAMES: tuple[str, ...] = ("p", "v", "g", "h", "f", "c")
 IB_ACTION_NAMES: tuple[str, ...] = ("delta_v", "delta_g", "delta_h")
+# The paper's normalisation of the policy inputs (Hein, Udluft & Runkler 2018, caption of
+# Fig. 8): (mean, std) of p, v, g, h, f, c, "easily calculated from the training data set".
+PAPER_INPUT_NORMALIZATION: dict[str, tuple[float, float]] = {
+    "p": (55.0, 28.72), "v": (48.75, 12.31), "g": (50.53, 29.91),
+    "h": (49.45, 29.22), "f": (37.51, 31.17), "c": (166.33, 139.44),
+}
 INSTALL_HINT = "pip install --no-deps industrial-benchmark-python==2.0"
 
 # The package's own expression for the shift step: (sin 15° / 0.9) · 100 / gsScale, gsScale = 5.

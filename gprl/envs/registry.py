@@ -25,7 +25,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import importlib
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -65,6 +65,8 @@ class Benchmark:
         evaluation_protocols: start-state protocols a run reports on the real task.
         state_names: observation names, where known before any data exists.
         physics: factory of the pure physics (``kind="physics"`` only).
+        input_normalizations: named ``{state: (mean, std)}`` constants a search may normalise
+            policy inputs by (``GPRL(normalize_inputs=name)``), e.g. the paper's for the IB.
     """
 
     id: str
@@ -81,6 +83,8 @@ class Benchmark:
     evaluation_protocols: tuple[str, ...] = ("initial", "data")
     state_names: tuple[str, ...] | None = None
     physics: Callable[..., Any] | None = dataclasses.field(default=None, compare=False, repr=False)
+    input_normalizations: Mapping[str, Mapping[str, tuple[float, float]]] = dataclasses.field(
+        default_factory=dict, compare=False, repr=False)
 
     @property
     def name(self) -> str:
@@ -274,7 +278,7 @@ def _short(value: object, limit: int = 80) -> str:
 
 def _register_builtins() -> None:
     from gprl.envs.cart_pole import CartPolePhysics
-    from gprl.envs.industrial_benchmark import IB_OBSERVATION_NAMES
+    from gprl.envs.industrial_benchmark import IB_OBSERVATION_NAMES, PAPER_INPUT_NORMALIZATION
     from gprl.envs.mountain_car import MountainCarPhysics
 
     register_benchmark(Benchmark(
@@ -293,6 +297,7 @@ def _register_builtins() -> None:
         kind="industrial", horizon=100, gamma=1.0, history=30, per_step=True,
         reward="known", world_model="recurrent", n_transitions=100_000,
         evaluation_protocols=("data",), state_names=IB_OBSERVATION_NAMES,
+        input_normalizations={"paper": PAPER_INPUT_NORMALIZATION},
     ))
 
 

@@ -18,6 +18,7 @@ from gprl.exceptions import NotFittedError
 from gprl.gp.elite import LOCAL_SEARCH_CHOICES
 from gprl.gp.primitive_set import PolicyPrimitiveSet
 from gprl.search.checkpoint import read_checkpoint
+from gprl.search.input_normalization import NormalizationSetting
 from gprl.search.loop import SearchRun
 from gprl.search.records import Callback, GenerationRecord
 
@@ -54,8 +55,14 @@ class GPRL:
         n_start_states: model rollouts per individual.
         start_states: ``"initial"`` (the benchmark's start distribution) or ``"data"``.
         horizon, gamma, quality, per_step: the return; default from the benchmark.
-        normalize_inputs: feed policies (x − mean)/std of the data; default only for
-            history models (the IB), where the paper does so.
+        normalize_inputs: what policies read, ``(x − mean)/std``: None (default) the training
+            data's statistics for history models (the IB, as the paper) and raw values
+            otherwise; ``True``/``"data"``, ``False``, a benchmark's named constants
+            (``"paper"`` for the IB: the paper's, Fig. 8) or ``{state: (mean, std)}``; see
+            :mod:`gprl.search.input_normalization`.
+        constant_probability: chance that a new random tree's float leaf is a constant rather
+            than a variable; None (default): uniform over the terminals, 1/181 on the IB's
+            180 lagged inputs, 1/5 on cart-pole (the paper states no value).
         checkpoint_path, checkpoint_every: write a checkpoint every N generations.
         callbacks: called with each ``GenerationRecord``; returning True stops the run.
         seed: the single source of randomness of the run.
@@ -91,7 +98,8 @@ class GPRL:
         gamma: float | None = None,
         quality: float | None = None,
         per_step: bool | None = None,
-        normalize_inputs: bool | None = None,
+        normalize_inputs: NormalizationSetting = None,
+        constant_probability: float | None = None,
         checkpoint_path: str | Path | None = None,
         checkpoint_every: int = 10,
         callbacks: Sequence[Callback] = (),
@@ -125,6 +133,7 @@ class GPRL:
         self.quality = quality
         self.per_step = per_step
         self.normalize_inputs = normalize_inputs
+        self.constant_probability = constant_probability
         self.checkpoint_path = checkpoint_path
         self.checkpoint_every = checkpoint_every
         self.callbacks = callbacks
@@ -181,6 +190,9 @@ class GPRL:
         if self.local_search not in LOCAL_SEARCH_CHOICES:
             raise ValueError(f"local_search must be one of {', '.join(map(repr, LOCAL_SEARCH_CHOICES))}, "
                              f"got {self.local_search!r}.")
+        if self.constant_probability is not None and not (
+                isinstance(self.constant_probability, (int, float)) and 0 <= self.constant_probability <= 1):
+            raise ValueError(f"constant_probability must be in [0, 1] or None, got {self.constant_probability!r}.")
         if self.start_states not in ("initial", "data"):
             raise ValueError(f"start_states must be 'initial' or 'data', got {self.start_states!r}.")
 

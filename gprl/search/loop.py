@@ -33,6 +33,7 @@ from gprl.gp.operators import NewRandom
 from gprl.policy import Normalization, Policy
 from gprl.search.checkpoint import CHECKPOINT_FORMAT, generator_state, restore_generator
 from gprl.search.fitness import ModelReturn
+from gprl.search.input_normalization import resolve_normalization
 from gprl.search.inputs import policy_inputs, policy_variables
 from gprl.progress import ProgressBar
 from gprl.search.operator_set import ConstructorArguments, build_operators
@@ -90,8 +91,9 @@ class SearchRun:
             rng=start_rng,
             history=self.history,
         )
-        normalize = search.normalize_inputs if search.normalize_inputs is not None else self.history > 0
-        self.normalization = (transitions.state_mean(), transitions.state_std()) if normalize else None
+        self.normalization = resolve_normalization(search.normalize_inputs, state_names=model.state_names,
+                                                   history=self.history, transitions=transitions,
+                                                   benchmark=self.benchmark)
         self.fitness = ModelReturn(
             model,
             self.start_states,
@@ -122,7 +124,9 @@ class SearchRun:
         return {
             "init": (
                 (search.min_depth, search.max_depth, search.max_nodes, search.max_complexity),
-                {"complexity_weights": self.weights},
+                {"complexity_weights": self.weights,
+                 # only when set, so an init class of a plugin need not know the keyword
+                 **({} if search.constant_probability is None else {"constant_probability": search.constant_probability})},
             ),
             "selection": ((search.tournament_size,), {}),
             "crossover": ((self.limits,), {"complexity_weights": self.weights}),
