@@ -14,6 +14,8 @@ How a benchmark is rolled out follows its registry entry (:mod:`gprl.envs.regist
 
 from __future__ import annotations
 
+import copy
+import functools
 import logging
 from collections.abc import Iterable, Sequence
 from typing import Any
@@ -42,6 +44,7 @@ def evaluate(
     gamma: float | None = None,
     env_kwargs: dict[str, Any] | None = None,
     progress: bool | None = None,
+    workers: int | None = None,
 ) -> pd.DataFrame:
     """Score every policy of ``front`` (or a single ``Policy``) on the real task ``env``.
 
@@ -58,6 +61,9 @@ def evaluate(
         env_kwargs: constructor arguments of the physics or env (default: the data's).
         progress: show a progress bar over the entries; None: when a person watches (a
             terminal or a notebook).
+        workers: processes for the Industrial Benchmark, whose package steps one instance at
+            a time (None: one per core for large fronts; the results are the same whatever
+            the count).
 
     Returns:
         One row per entry: complexity, model_return, real_return, success_rate (the share of
@@ -75,7 +81,8 @@ def evaluate(
     benchmark = get_benchmark(env)
     rng = np.random.default_rng(seed)
     kwargs = dict(env_kwargs if env_kwargs is not None else (getattr(transitions, "env_kwargs", None) or {}))
-    scores = _score(benchmark, entries, start_states, transitions, n_start_states, rng, horizon, gamma, kwargs, progress)
+    scores = _score(benchmark, entries, start_states, transitions, n_start_states, rng, horizon, gamma, kwargs, progress,
+                    workers)
     return pd.DataFrame(
         {
             "complexity": [entry.complexity for entry in entries],
@@ -98,9 +105,11 @@ def _score(
     gamma: float | None,
     kwargs: dict[str, Any],
     progress: bool | None,
+    workers: int | None = None,
 ) -> list[tuple[float, float]]:
     if benchmark.kind == "industrial":
-        return _evaluate_industrial_benchmark(entries, n, rng, horizon or benchmark.checked_horizon(), kwargs, progress)
+        return _evaluate_industrial_benchmark(entries, n, rng, horizon or benchmark.checked_horizon(), kwargs, progress,
+                                              workers)
     if benchmark.kind == "gymnasium":
         if protocol != "initial":
             raise ValueError(
@@ -184,18 +193,21 @@ def _evaluate_industrial_benchmark(
     horizon: int,
     env_kwargs: dict[str, Any],
     progress: bool | None,
+    workers: int | None,
 ) -> list[tuple[float, float]]:
-    from gprl.envs.ib_starts import industrial_benchmark_starts, rollout_industrial_benchmark
+    from gprl.envs.ib_starts import industrial_benchmark_starts, rollout_industrial_benchmark_many
 
     history = max(int(getattr(entry.policy, "history", 0) or 0) for entry in entries) or 30
     setpoints = env_kwargs.get("setpoints")
     options = {"setpoints": tuple(setpoints)} if setpoints else {}
-    starts = industrial_benchmark_starts(n_start_states, history=history, rng=rng, **options)
-    scores = []
-    for entry in _progress(entries, progress, "Industrial Benchmark"):
-        rewards = rollout_industrial_benchmark(entry.policy, starts, horizon)
-        scores.append((float(rewards.mean()), float("nan")))
-    return scores
+    # A copy of the generator: worker processes draw the very same starts (snapshots do not pickle).
+    draw_starts = functools.partial(industrial_benchmark_starts, n_start_states, history=history,
+                                    rng=copy.deepcopy(rng), **options)
+    with ProgressBar(progress, total=len(entries), description="evaluating on Industrial Benchmark",
+                     unit="policy") as bar:
+        rewards = rollout_industrial_benchmark_many([entry.policy for entry in entries], draw_starts, horizon,
+                                                    workers=workers, on_done=bar.update)
+    return [(float(values.mean()), float("nan")) for values in rewards]
 
 
 def _entries(front: Any) -> list[FrontEntry]:

@@ -81,3 +81,24 @@ def test_industrial_benchmark_rollouts_are_reproducible_and_per_step():
     second = rollout_industrial_benchmark(policy, starts, horizon=10)
     np.testing.assert_array_equal(first, second)
     assert first.shape == (2,) and np.all(first < 0) and np.all(first > -1000)
+
+
+def test_industrial_benchmark_policies_in_worker_processes_score_as_in_one_process():
+    from gprl.envs.ib_starts import rollout_industrial_benchmark_many
+
+    import functools
+
+    starts = functools.partial(industrial_benchmark_starts, 3, history=3, rng=np.random.default_rng(1),
+                               max_extra_warmup=5)
+    names = ["p", "v", "g", "h", "f", "c"]
+    policies = [Policy.from_strings([f"{gain} * (p_0 - v_1)", "0 - 1", f"tanh(h_0 - {gain} * h_2)"], names,
+                                    action_low=-1.0, action_high=1.0, history=3) for gain in (0.01, 0.1, 1.0)]
+    finished = []
+    sequential = rollout_industrial_benchmark_many(policies, starts, horizon=8, workers=1)
+    parallel = rollout_industrial_benchmark_many(policies, starts, horizon=8, workers=2, on_done=finished.append)
+    assert len(parallel) == 3 and sum(finished) == 3
+    for one, other in zip(sequential, parallel):
+        np.testing.assert_array_equal(one, other)  # bit for bit: every rollout starts from its own snapshot
+    assert len({float(values.mean()) for values in sequential}) == 3  # the policies do differ
+    with pytest.raises(ValueError, match="workers must be a positive int"):
+        rollout_industrial_benchmark_many(policies, starts, horizon=8, workers=0)

@@ -9,7 +9,8 @@ observations, and every policy is rolled out from copies of those snapshots.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import copy
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -80,3 +81,77 @@ def rollout_industrial_benchmark(
             windows[index] = window
             totals[index] += reward
     return totals / horizon
+
+
+# A front's evaluation is this many IB steps or more before worker processes pay for their start-up
+# (~1 s each, against ~0.12 ms per package step).
+PARALLEL_STEPS = 50_000
+
+
+def rollout_industrial_benchmark_many(
+    policies: Sequence[Any],
+    draw_starts: Callable[[], Sequence[IndustrialBenchmarkStart]],
+    horizon: int = 100,
+    *,
+    workers: int | None = None,
+    on_done: Callable[[int], None] | None = None,
+) -> list[np.ndarray]:
+    """:func:`rollout_industrial_benchmark` for each of ``policies``, spread over processes.
+
+    The package steps one instance at a time in Python (docs/benchmarks.md §3.6), so a front
+    of 50 entries x 100 starts x 100 steps is 5 * 10^5 steps, about a minute in one process.
+    Every (policy, start) rollout begins from its own copy of the start's snapshot, RNG
+    included, so which process runs it cannot change its rewards: the results are those of
+    the sequential loop, bit for bit.
+
+    Args:
+        policies: picklable callables (``gprl.Policy`` is) from flattened windows to actions.
+        draw_starts: a picklable function returning the starts (e.g. a ``functools.partial``
+            of :func:`industrial_benchmark_starts` with a seeded generator), called on copies
+            so that every process draws the same starts. (The package's snapshots hold a
+            lambda and cannot be pickled, so the workers draw them themselves.)
+        workers: processes; None: one per usable core when the job is large enough to pay
+            for them (:data:`PARALLEL_STEPS`), else 1 (in this process).
+        on_done: called with the number of policies just finished (a progress bar's update).
+    """
+    from gprl.threads import usable_cores
+
+    if isinstance(workers, bool) or not (workers is None or (isinstance(workers, int) and workers >= 1)):
+        raise ValueError(f"workers must be a positive int or None, got {workers!r}.")
+    starts = copy.deepcopy(draw_starts)()  # a copy: its generator stays unused for the workers' draws
+    if workers is None:
+        large = len(policies) * len(starts) * horizon >= PARALLEL_STEPS
+        workers = min(usable_cores(), len(policies)) if large else 1
+    if workers == 1 or len(policies) <= 1:
+        results = []
+        for policy in policies:
+            results.append(rollout_industrial_benchmark(policy, starts, horizon))
+            if on_done is not None:
+                on_done(1)
+        return results
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    # spawn, not fork: the parent may hold torch's OpenMP threads, which do not survive a fork.
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_draw_worker_starts,
+                             initargs=(draw_starts,)) as pool:
+        futures = {pool.submit(_worker_rollout, policy, horizon): index for index, policy in enumerate(policies)}
+        results: list[np.ndarray] = [np.empty(0)] * len(policies)
+        for future in as_completed(futures):
+            results[futures[future]] = future.result()
+            if on_done is not None:
+                on_done(1)
+    return results
+
+
+_worker_starts: Sequence[IndustrialBenchmarkStart] = ()
+
+
+def _draw_worker_starts(draw_starts: Callable[[], Sequence[IndustrialBenchmarkStart]]) -> None:
+    global _worker_starts
+    _worker_starts = copy.deepcopy(draw_starts)()
+
+
+def _worker_rollout(policy: Any, horizon: int) -> np.ndarray:
+    return rollout_industrial_benchmark(policy, _worker_starts, horizon)

@@ -2,14 +2,21 @@
 
 The physics is not reimplemented: :class:`IndustrialBenchmarkEnv` drives
 ``industrial_benchmark_python.IDS.IDS`` (docs/benchmarks.md §3). The package draws all its
-noise from numpy's *global* legacy RNG, so each env keeps its own copy of that RNG state and
-swaps it in only while its IDS runs; several envs side by side (and any other user of
-``np.random``) then leave each other's trajectories untouched.
+noise through ``np.random`` of its ``IDS`` module, numpy's *global* legacy RNG, so each env
+has its own legacy ``RandomState`` and, only while its IDS runs, points that module's ``np``
+at a copy of numpy whose ``random`` is that generator: several envs side by side (and any
+other user of ``np.random``) then leave each other's trajectories untouched, and the draws
+are those the global RNG would make with the same seed. (Swapping the global RNG's state
+instead cost ~225 µs per step, twice the package's own step.)
 """
 
 from __future__ import annotations
 
 import copy
+import sys
+import types
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -81,6 +88,14 @@ def ib_reward(observation: Array) -> Array:
     return -consumption - _FATIGUE_COST_WEIGHT * fatigue
 
 
+def _numpy_with_random(random: np.random.RandomState) -> types.ModuleType:
+    """numpy as the package sees it, except that ``random`` is ``random``."""
+    module = types.ModuleType("numpy")
+    module.__dict__.update(np.__dict__)
+    module.random = random  # type: ignore[attr-defined]
+    return module
+
+
 def load_ids_class() -> type:
     """Import ``IDS`` from the official package, after restoring the ``numpy.float`` it calls.
 
@@ -103,8 +118,8 @@ def load_ids_class() -> type:
 class IndustrialBenchmarkSnapshot:
     """The full Markov state of an :class:`IndustrialBenchmarkEnv`; opaque, pass it to ``restore``.
 
-    Holds a private copy of the IDS, its legacy RNG state, the observation window and the
-    step counter, so every ``restore`` continues exactly as the original would have.
+    Holds a private copy of the IDS, the state of the env's legacy RNG, the observation window
+    and the step counter, so every ``restore`` continues exactly as the original would have.
     """
 
     settings: tuple[Any, ...]
@@ -206,7 +221,8 @@ class IndustrialBenchmarkEnv(gymnasium.Env[np.ndarray, np.ndarray]):
             low, high = _OBSERVATION_LOW.copy(), _OBSERVATION_HIGH.copy()
         self.observation_space = spaces.Box(low, high, dtype=np.float64)
         self._ids: Any = None
-        self._legacy_rng_state: dict[str, Any] | None = None
+        self._random = np.random.RandomState()  # seeded by each IDS constructor, as the global one was
+        self._numpy = _numpy_with_random(self._random)
         self._window: np.ndarray | None = None
         self._n_steps = 0
 
@@ -237,15 +253,11 @@ class IndustrialBenchmarkEnv(gymnasium.Env[np.ndarray, np.ndarray]):
             ids_seed = check_count("options['ids_seed']", ids_seed, minimum=0)
             if ids_seed >= _SEED_BOUND:
                 raise ValueError(f"options['ids_seed'] must be below 2**32, got {ids_seed}.")
-        caller_state = np.random.get_state(legacy=False)
-        try:
-            # The constructor reseeds the global RNG and takes its first step with it.
+        with self._own_randomness():
+            # The constructor seeds "np.random" (this env's generator) and takes its first step with it.
             self._ids = self._ids_class(
                 p=self.setpoint, stationary_p=self.stationary_setpoint, inital_seed=ids_seed
             )
-            self._legacy_rng_state = np.random.get_state(legacy=False)
-        finally:
-            np.random.set_state(caller_state)
         self._n_steps = 0
         observation = self._observation()
         if self.history:
@@ -258,13 +270,8 @@ class IndustrialBenchmarkEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         delta = np.asarray(action, dtype=np.float64).reshape(-1)
         if delta.shape != (3,) or not np.all(np.isfinite(delta)):
             raise ValueError(f"action must be 3 finite numbers {IB_ACTION_NAMES}, got {action!r}.")
-        caller_state = np.random.get_state(legacy=False)
-        np.random.set_state(self._legacy_rng_state)
-        try:
+        with self._own_randomness():
             self._ids.step(delta)
-        finally:
-            self._legacy_rng_state = np.random.get_state(legacy=False)
-            np.random.set_state(caller_state)
         self._n_steps += 1
         observation = self._observation()
         if self.history:
@@ -281,7 +288,7 @@ class IndustrialBenchmarkEnv(gymnasium.Env[np.ndarray, np.ndarray]):
             n_steps=self._n_steps,
             observation=self._current(self._observation()),
             ids=copy.deepcopy(self._ids),
-            legacy_rng_state=copy.deepcopy(self._legacy_rng_state),
+            legacy_rng_state=self._random.get_state(legacy=False),
             window=None if self._window is None else self._window.copy(),
         )
 
@@ -300,10 +307,20 @@ class IndustrialBenchmarkEnv(gymnasium.Env[np.ndarray, np.ndarray]):
                 f"{snapshot.settings}, this env has {self._settings()}; build a matching env."
             )
         self._ids = copy.deepcopy(snapshot.ids)
-        self._legacy_rng_state = copy.deepcopy(snapshot.legacy_rng_state)
+        self._random.set_state(copy.deepcopy(snapshot.legacy_rng_state))
         self._window = None if snapshot.window is None else snapshot.window.copy()
         self._n_steps = snapshot.n_steps
         return snapshot.observation.copy()
+
+    @contextmanager
+    def _own_randomness(self) -> Iterator[None]:
+        """Let the package's ``np.random`` calls draw from this env's generator."""
+        module = sys.modules[self._ids_class.__module__]
+        module.np = self._numpy
+        try:
+            yield
+        finally:
+            module.np = np
 
     def _settings(self) -> tuple[Any, ...]:
         return (self.setpoint, self.stationary_setpoint, self.history)
