@@ -65,7 +65,7 @@ def fit(arguments: argparse.Namespace) -> int:
     out = arguments.out or arguments.data.with_name(arguments.data.stem + "-model")
     model.save(out)
     print(f"fitted {name} world model on {len(data):,} transitions in {seconds:.1f} s -> {out}")
-    print(model_report(model, data, seed=arguments.seed, **given(arguments, "rollout_steps")))
+    print(model_report(model, data, seed=arguments.seed, **given(arguments, "rollout_steps", "agreement_starts")))
     return 0
 
 

@@ -84,6 +84,7 @@ def _add_fit(commands: argparse._SubParsersAction, handlers: object) -> None:
     fit.add_argument("--max-epochs", type=int, default=None, help="training epochs (default: the model's)")
     fit.add_argument("-o", "--out", type=Path, default=None, help="model directory (default: <data>-model)")
     fit.add_argument("--rollout-steps", type=int, default=None, help=f"open-loop rollout length for the error report (default: {_default('gprl.cli.reports:model_report', 'rollout_steps')})")
+    fit.add_argument("--agreement-starts", type=int, default=None, help=f"IB only: branch points of the policy-ranking check against the real plant, 0 to skip (default: {_default('gprl.cli.reports:model_report', 'agreement_starts')})")
     _add_progress(fit)
     fit.set_defaults(handler=handlers.fit)
 

@@ -10,8 +10,12 @@ import pandas as pd
 from gprl.envs import make_physics
 
 
-def model_report(model: Any, data: Any, *, rollout_steps: int = 50, seed: int | None = 0, n_rollouts: int = 500) -> str:
+def model_report(model: Any, data: Any, *, rollout_steps: int = 50, seed: int | None = 0, n_rollouts: int = 500,
+                 agreement_starts: int = 50) -> str:
     """Per-variable generalisation errors and, where real physics exists, open-loop rollout errors.
+
+    For the Industrial Benchmark, also whether the model ranks policies as the real plant does
+    (:mod:`gprl.model_agreement`, from ``agreement_starts`` branch points; 0 skips it).
 
     The generalisation set is the 10 % of whole episodes the model never trained or
     early-stopped on (``data.split(seed=model.seed)``). Open-loop rollouts start from its
@@ -24,6 +28,9 @@ def model_report(model: Any, data: Any, *, rollout_steps: int = 50, seed: int | 
         lines.append(errors[columns].to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     else:
         lines.append("  (this model reports no generalisation errors)")
+    agreement = agreement_report(model, data, n_starts=agreement_starts, seed=seed)
+    if agreement is not None:
+        lines.append(agreement)
     rollout = open_loop_report(model, data, rollout_steps=rollout_steps, seed=seed, n_rollouts=n_rollouts)
     if rollout is not None:
         lines.append(
@@ -32,6 +39,31 @@ def model_report(model: Any, data: Any, *, rollout_steps: int = 50, seed: int | 
         )
         lines.append(rollout.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     return "\n".join(lines)
+
+
+def agreement_report(model: Any, data: Any, *, n_starts: int, seed: int | None) -> str | None:
+    """The policy-ranking agreement of a history model with the real IB; None where it does not apply."""
+    from gprl.cli.run import known_benchmark
+
+    benchmark = known_benchmark(data.benchmark)
+    if n_starts < 1 or benchmark is None or benchmark.kind != "industrial" or not int(getattr(model, "history", 0) or 0):
+        return None
+    from gprl.model_agreement import policy_agreement
+
+    normalization = {"mean": dict(zip(data.state_names, map(float, data.state_mean()))),
+                     "std": dict(zip(data.state_names, map(float, data.state_std())))}
+    table, summary = policy_agreement(model, normalization, n_starts=n_starts, seed=seed or 0)
+    by_kind = table.groupby("kind", sort=False)[["model_cost", "real_cost", "relative_error"]].median()
+    return "\n".join([
+        f"\npolicy ranking against the real IB ({summary['n_policies']} policies, {n_starts} branch points, "
+        "T = 100; mean cost per step):",
+        f"  Spearman rank correlation {summary['spearman']:.3f} (target >= 0.9), median relative error "
+        f"{summary['median_relative_error']:.1%} (target <= 5 %)",
+        f"  100-step open-loop RMSE: c {summary['rmse_c_step_100']:.3g}, f {summary['rmse_f_step_100']:.3g} "
+        f"(mean over the steps: c {summary['rmse_c_mean']:.3g}, f {summary['rmse_f_mean']:.3g})",
+        "  medians per kind of policy:",
+        by_kind.to_string(float_format=lambda v: f"{v:.4g}"),
+    ])
 
 
 def open_loop_report(

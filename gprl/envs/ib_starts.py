@@ -83,6 +83,25 @@ def rollout_industrial_benchmark(
     return totals / horizon
 
 
+def industrial_benchmark_trajectories(starts: Sequence[IndustrialBenchmarkStart], actions: np.ndarray) -> np.ndarray:
+    """The real observations after each of ``actions`` ``(n_starts, T, 3)``, shape ``(n_starts, T, 6)``.
+
+    Open loop, from copies of the starts' snapshots: what a world model's free-running
+    prediction is compared with.
+    """
+    actions = np.asarray(actions, dtype=np.float64)
+    if actions.ndim != 3 or actions.shape[0] != len(starts) or actions.shape[2] != 3:
+        raise ValueError(f"actions must have shape ({len(starts)}, T, 3), got {actions.shape}.")
+    observations = np.empty((len(starts), actions.shape[1], 6))
+    for index, start in enumerate(starts):
+        env = IndustrialBenchmarkEnv(setpoint=start.setpoint, history=start.snapshot.settings[2], horizon=10**9)
+        env.restore(start.snapshot)
+        for step in range(actions.shape[1]):
+            window, _, _, _, _ = env.step(actions[index, step])
+            observations[index, step] = window[0] if window.ndim == 2 else window
+    return observations
+
+
 # A front's evaluation is this many IB steps or more before worker processes pay for their start-up
 # (~1 s each, against ~0.12 ms per package step).
 PARALLEL_STEPS = 50_000

@@ -31,6 +31,15 @@ def test_fit_prints_generalisation_and_open_loop_errors(tmp_path, capsys):
     assert (tmp_path / "cp-model").is_dir()
 
 
+def test_fit_on_industrial_benchmark_data_reports_the_policy_ranking_against_the_real_plant(tmp_path, capsys):
+    data = tmp_path / "ib.parquet"
+    gprl.collect_transitions("industrial-benchmark", 2000, seed=0, episode_length=200).save(data)
+    assert main(["fit", str(data), "--max-epochs", "1", "--agreement-starts", "2", "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "policy ranking against the real IB (34 policies, 2 branch points" in out
+    assert "Spearman rank correlation" in out and "100-step open-loop RMSE: c" in out
+
+
 def test_fit_refuses_a_broken_file_naming_the_column(tmp_path, capsys):
     data = tmp_path / "bad.csv"
     gprl.collect_transitions("mountain-car", 300, seed=0).save(data)
