@@ -101,11 +101,12 @@ def diverse_policies(normalization: Any, *, n_starts: int, horizon: int, n_grow:
 def model_costs(model: Any, policies: Sequence[Any], windows: np.ndarray, horizon: int) -> np.ndarray:
     """Mean cost per step (−mean reward) of each policy on a history model from start ``windows`` (n, H, 6)."""
     costs = np.empty(len(policies))
-    start = torch.as_tensor(np.asarray(windows, dtype=np.float32))
+    start = _rollout_states(model, windows)
+    width = int(np.prod(np.shape(windows)[1:]))  # the window part of a state: what policies read
     for index, policy in enumerate(policies):
         states, total = start.clone(), torch.zeros(len(start), dtype=torch.float64)
         for _ in range(horizon):
-            actions = np.asarray(policy(states.reshape(len(states), -1).double().numpy()), dtype=np.float64)
+            actions = np.asarray(policy(states.reshape(len(states), -1)[:, :width].double().numpy()), dtype=np.float64)
             actions = torch.as_tensor(actions.reshape(len(states), -1), dtype=torch.float32)
             with torch.no_grad():
                 states, rewards, _ = model.step(states, actions)
@@ -116,12 +117,13 @@ def model_costs(model: Any, policies: Sequence[Any], windows: np.ndarray, horizo
 
 def open_loop_rmse(model: Any, windows: np.ndarray, real: np.ndarray, actions: np.ndarray) -> dict[str, float]:
     """RMSE of c and f between the model's and the real observations, at the last step and over all steps."""
-    states = torch.as_tensor(np.asarray(windows, dtype=np.float32))
+    states = _rollout_states(model, windows)
+    n_observed = np.shape(windows)[2]
     predicted = []
     for step in range(actions.shape[1]):
         with torch.no_grad():
             states, _, _ = model.step(states, torch.as_tensor(actions[:, step], dtype=torch.float32))
-        predicted.append(states[:, 0].double().numpy())
+        predicted.append(states.reshape(len(states), -1)[:, :n_observed].double().numpy())  # the newest observation
     predicted = np.stack(predicted, axis=1)  # (n, T, 6), like the real observations
     errors = predicted - real
     return {
@@ -168,6 +170,14 @@ def policy_agreement(model: Any, normalization: Any, *, n_starts: int = 50, hori
         **open_loop_rmse(model, windows, trajectories, actions),
     }
     return table, summary
+
+
+def _rollout_states(model: Any, windows: np.ndarray) -> torch.Tensor:
+    """What the model steps from start ``windows``: the windows, or its own states built from them."""
+    windows = torch.as_tensor(np.asarray(windows, dtype=np.float32))
+    build = getattr(model, "rollout_states", None)
+    with torch.no_grad():
+        return build(windows) if build is not None else windows
 
 
 def _fresh(policy: Any) -> Any:

@@ -28,6 +28,13 @@ class WorldModel(Protocol):
     History models (``history == H``) take observation windows of shape
     ``(batch, H, n_states)`` with index 0 the newest observation (lag 0), and
     return the window shifted by one step with the new observation at index 0.
+
+    A model that carries more than the window (a recurrent hidden state) may define
+    ``rollout_states(windows) -> states``: policy search then builds its rollout states
+    from the start windows once and passes only those to ``step``. Such a state is a flat
+    ``(batch, k)`` row whose first ``H * n_states`` numbers are the window, lag-major (where
+    a policy's lagged inputs are read); the rest is the model's own
+    (:class:`~gprl.models.rolling.RollingWorldModel`).
     """
 
     state_names: tuple[str, ...]

@@ -268,6 +268,10 @@ class RecurrentWorldModel:
         terminals = torch.zeros(len(windows), dtype=torch.bool, device=self.device)
         return StepResult(next_windows, rewards, terminals)
 
+    def next_observations(self, windows: Any, actions: Any) -> torch.Tensor:
+        """The predicted next observation ``(batch, 6)`` after each window ``(batch, H, 6)`` and action."""
+        return self.step(windows, actions).next_states[:, 0]
+
     def _check_batch(self, states: Any, actions: Any) -> tuple[torch.Tensor, torch.Tensor]:
         windows = torch.as_tensor(states, device=self.device).to(torch.float32)
         actions = torch.as_tensor(actions, device=self.device).to(torch.float32)
@@ -292,7 +296,7 @@ class RecurrentWorldModel:
         self._check_fitted("evaluate_errors")
         windows = transitions.history_windows(self.history)
         predicted = np.concatenate([
-            self.step(windows[start : start + 8192], transitions.actions[start : start + 8192]).next_states[:, 0]
+            self.next_observations(windows[start : start + 8192], transitions.actions[start : start + 8192])
             .double().cpu().numpy()
             for start in range(0, len(windows), 8192)
         ])

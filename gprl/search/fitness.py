@@ -156,6 +156,9 @@ class ModelReturn:
 
         self.start_states = self._check_start_states(start_states)
         self._split_absorbed_starts(skip_absorbed_starts)
+        rollout_states = getattr(model, "rollout_states", None)
+        if rollout_states is not None:  # a model that carries more than the window (WorldModel's docs)
+            self.live_start_states = rollout_states(self.live_start_states).to(device=self.device, dtype=self.dtype)
         names = tuple(primitive_set.variable_names) if input_names is None else tuple(input_names)
         inputs = InputColumns(
             primitive_set, names, state_names=self.state_names, history=self.history,

@@ -92,8 +92,8 @@ class InputColumns:
     def __call__(self, states: torch.Tensor) -> torch.Tensor:
         """Policy inputs ``(individuals, rows, n_inputs)`` from states or windows."""
         flat = states.reshape(states.shape[0], states.shape[1], -1)
-        if self.are_states:
-            return flat
+        if self.are_states:  # the window (or state) itself; a model's own numbers after it are not inputs
+            return flat if flat.shape[2] == len(self.columns) else flat[:, :, : len(self.columns)]
         inputs = flat.index_select(2, self.columns)
         if self.normalization is not None:
             mean, std = self.normalization

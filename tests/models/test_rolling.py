@@ -1,0 +1,99 @@
+"""RollingWorldModel: the recurrent IB model that warms up once and then carries its hidden state."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+import torch
+
+import gprl
+from gprl.data import collect_transitions, sample_start_states
+from gprl.envs import IB_OBSERVATION_NAMES, apply_action_to_observation
+from gprl.models import RecurrentWorldModel, load_model
+from gprl.models.rolling import RollingWorldModel
+from gprl.search.fitness import ModelReturn
+
+HISTORY = 30
+
+
+@pytest.fixture(scope="module")
+def ib_data():
+    return collect_transitions("gprl/IndustrialBenchmark-v0", 3000, seed=0, episode_length=300, setpoints=(30, 60, 90))
+
+
+@pytest.fixture(scope="module")
+def models(ib_data):
+    """A rolling model and the windowed model with the very same nets (trained briefly)."""
+    rolling = RollingWorldModel(history=HISTORY, max_epochs=3, seed=0, progress=False).fit(ib_data)
+    windowed = RecurrentWorldModel.__new__(RecurrentWorldModel)
+    windowed.__dict__.update(rolling.__dict__)
+    return rolling, windowed
+
+
+def test_the_first_step_from_a_window_is_the_windowed_models(models, ib_data):
+    rolling, windowed = models
+    windows = torch.as_tensor(ib_data.history_windows(HISTORY)[:200], dtype=torch.float32)
+    actions = torch.as_tensor(np.random.default_rng(0).uniform(-1, 1, (200, 3)), dtype=torch.float32)
+    expected = windowed.step(windows, actions)
+    states = rolling.rollout_states(windows)
+    assert states.shape == (200, HISTORY * 6 + 2 * rolling.hidden_size) == (200, rolling.state_width)
+    assert torch.equal(states[:, : HISTORY * 6], windows.reshape(200, -1))  # the window comes first, lag-major
+    result = rolling.step(states, actions)
+    assert torch.equal(result.next_states[:, : HISTORY * 6], expected.next_states.reshape(200, -1))
+    assert torch.equal(result.rewards, expected.rewards)
+
+
+def test_later_steps_shift_the_window_move_the_steerings_exactly_and_update_the_hidden_state(models, ib_data):
+    rolling, _ = models
+    states = rolling.rollout_states(torch.as_tensor(ib_data.history_windows(HISTORY)[:50], dtype=torch.float32))
+    actions = torch.full((50, 3), 0.7)
+    for _ in range(5):
+        result = rolling.step(states, actions)
+        newest, previous = result.next_states[:, :6], states[:, :6]
+        assert torch.equal(result.next_states[:, 6 : HISTORY * 6], states[:, : (HISTORY - 1) * 6])
+        exact = apply_action_to_observation(previous.double(), actions.double())
+        steerings = [IB_OBSERVATION_NAMES.index(name) for name in ("p", "v", "g", "h")]
+        np.testing.assert_allclose(newest[:, steerings].numpy(), exact[:, steerings].numpy(), rtol=1e-5, atol=1e-4)
+        assert not torch.equal(result.next_states[:, HISTORY * 6 :], states[:, HISTORY * 6 :])
+        states = result.next_states
+
+
+def test_a_search_rolls_the_hidden_state_through_its_rollouts(models, ib_data):
+    rolling, _ = models
+    search = gprl.GPRL(population_size=8, n_generations=1, n_start_states=6, horizon=10, start_states="data",
+                       n_mutation_copies=2, seed=0).fit(rolling, ib_data)
+    assert len(search.pareto_front_) >= 1 and np.isfinite(search.history_["best_fitness"]).all()
+    # The model return of a policy is the mean reward per step of rolling the states forward by hand.
+    starts = sample_start_states("data", transitions=ib_data, n=6, rng=np.random.default_rng(3), history=HISTORY)
+    fitness = ModelReturn(rolling, starts, primitive_set=search.primitive_set_, horizon=10, gamma=1.0,
+                                      per_step=True, normalization=None)
+    policy = search.population_[0]
+    states = rolling.rollout_states(torch.as_tensor(starts, dtype=torch.float32))
+    total = torch.zeros(6, dtype=torch.float64)
+    for _ in range(10):
+        actions = gprl.Policy.from_tree(policy, search.primitive_set_, action_low=-1.0, action_high=1.0,
+                                        history=HISTORY)(states[:, : HISTORY * 6].double().numpy())
+        result = rolling.step(states, torch.as_tensor(actions, dtype=torch.float32))
+        total += result.rewards.double()
+        states = result.next_states
+    assert fitness([policy])[0] == pytest.approx(float((total / 10).mean()), rel=1e-4)
+
+
+def test_save_load_round_trip_gives_identical_steps(models, ib_data, tmp_path):
+    rolling, _ = models
+    loaded = load_model(rolling.save(tmp_path / "rolling"))
+    assert isinstance(loaded, RollingWorldModel)
+    windows = torch.as_tensor(ib_data.history_windows(HISTORY)[:20], dtype=torch.float32)
+    actions = torch.zeros(20, 3)
+    assert torch.equal(loaded.step(loaded.rollout_states(windows), actions).next_states,
+                       rolling.step(rolling.rollout_states(windows), actions).next_states)
+
+
+def test_windows_instead_of_rolling_states_are_refused_with_what_to_do(models):
+    rolling, _ = models
+    with pytest.raises(ValueError, match=re.escape("build them with rollout_states(windows)")):
+        rolling.step(torch.zeros(4, HISTORY, 6), torch.zeros(4, 3))
+    with pytest.raises(ValueError, match=re.escape(f"windows must have shape (batch, {HISTORY}, 6)")):
+        rolling.rollout_states(torch.zeros(4, 6))
