@@ -145,7 +145,21 @@ class RecurrentWorldModel:
                 for name in PREDICTED
             ).to(self.device)
         self._build_buffers()
+        self.training_history_ = self._train(train, validation, generator)
+        with limited_threads(1):  # small evaluation batches; see limited_threads
+            self.generalisation_errors_ = self.evaluate_errors(generalisation)
+        logger.info("recurrent world model generalisation errors:\n%s", self.generalisation_errors_.to_string())
+        return self
 
+    def _training_settings(self, description: str) -> TrainingSettings:
+        return TrainingSettings(
+            max_epochs=self.max_epochs, batch_size=self.batch_size,
+            learning_rate=self.learning_rate, patience=self.patience,
+            progress=self.progress, description=description,
+        )
+
+    def _train(self, train: Transitions, validation: Transitions, generator: torch.Generator) -> pd.DataFrame:
+        """One-step training: each window's next f and c (the paper's model, trained as usual)."""
         train_inputs = self._training_tensors(train)
         validation_inputs = self._training_tensors(validation)
 
@@ -154,24 +168,16 @@ class RecurrentWorldModel:
             predicted = self._predict_changes(windows, actions)
             return (predicted - targets).square().mean(0)
 
-        self.training_history_ = train_with_early_stopping(
+        return train_with_early_stopping(
             list(self.nets_.parameters()),
             [list(net.parameters()) for net in self.nets_],
             lambda indices: losses(tuple(tensor[indices] for tensor in train_inputs)),
-            lambda: _mean_over_parts(losses, validation_inputs),
+            lambda: mean_over_parts(losses, validation_inputs),
             len(train_inputs[0]),
-            TrainingSettings(
-                max_epochs=self.max_epochs, batch_size=self.batch_size,
-                learning_rate=self.learning_rate, patience=self.patience,
-                progress=self.progress, description="recurrent",
-            ),
+            self._training_settings("recurrent"),
             generator=generator,
             group_names=list(PREDICTED),
         )
-        with limited_threads(1):  # small evaluation batches; see limited_threads
-            self.generalisation_errors_ = self.evaluate_errors(generalisation)
-        logger.info("recurrent world model generalisation errors:\n%s", self.generalisation_errors_.to_string())
-        return self
 
     def _check_parameters(self) -> None:
         for name in ("history", "hidden_size", "head_size", "chunk_size"):
@@ -360,7 +366,7 @@ class RecurrentWorldModel:
         return f"RecurrentWorldModel(history={self.history}, hidden_size={self.hidden_size}, seed={self.seed})"
 
 
-def _mean_over_parts(losses: Any, tensors: tuple[torch.Tensor, ...], size: int = 8192) -> torch.Tensor:
+def mean_over_parts(losses: Any, tensors: tuple[torch.Tensor, ...], size: int = 8192) -> torch.Tensor:
     """Mean per-net loss over all rows, evaluated in blocks of ``size`` rows to bound memory."""
     n_rows = len(tensors[0])
     total = torch.zeros(len(PREDICTED), device=tensors[0].device)

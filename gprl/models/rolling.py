@@ -22,24 +22,111 @@ rolling model remembers beyond 30 steps.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+import pandas as pd
 import torch
 
 from gprl.envs.industrial_benchmark import ib_reward
 from gprl.models.base import StepResult
-from gprl.models.recurrent import PREDICTED, RecurrentWorldModel
+from gprl.models.free_run import free_run_sequences
+from gprl.models.recurrent import PREDICTED, RecurrentWorldModel, mean_over_parts
+from gprl.models.training import train_with_early_stopping
+
+if TYPE_CHECKING:
+    from gprl.data import Transitions
+
+TRAINING_CHOICES = ("free_run", "one_step")
 
 
 class RollingWorldModel(RecurrentWorldModel):
     """GRU world model of the Industrial Benchmark whose hidden state rolls forward.
 
-    Takes the arguments of :class:`~gprl.models.recurrent.RecurrentWorldModel`. Its states
-    are ``(batch, history * 6 + 2 * hidden_size)`` (see the module docstring); build them
-    from observation windows with :meth:`rollout_states`.
+    Takes the arguments of :class:`~gprl.models.recurrent.RecurrentWorldModel`, and:
+
+    Args:
+        training: ``"free_run"`` (default): trained for rollouts, see :mod:`gprl.models.free_run`;
+            ``"one_step"``: the windowed model's one-step training.
+        free_run_steps: free-running steps after the warm-up window in each training sequence.
+        sequence_stride: rows between the starts of consecutive training sequences.
+
+    Its states are ``(batch, history * 6 + 2 * hidden_size)`` (see the module docstring);
+    build them from observation windows with :meth:`rollout_states`.
     """
 
     registry_name = "rolling"
+
+    def __init__(
+        self,
+        *,
+        history: int = 30,
+        hidden_size: int = 16,
+        head_size: int = 16,
+        max_epochs: int = 100,
+        batch_size: int = 256,
+        learning_rate: float = 3e-3,
+        patience: int = 10,
+        seed: int | None = 0,
+        device: str | torch.device = "cpu",
+        chunk_size: int = 16_384,
+        progress: bool | None = None,
+        training: str = "free_run",
+        free_run_steps: int = 50,
+        sequence_stride: int = 5,
+    ) -> None:
+        super().__init__(history=history, hidden_size=hidden_size, head_size=head_size, max_epochs=max_epochs,
+                         batch_size=batch_size, learning_rate=learning_rate, patience=patience, seed=seed,
+                         device=device, chunk_size=chunk_size, progress=progress)
+        self.training = training
+        self.free_run_steps = free_run_steps
+        self.sequence_stride = sequence_stride
+
+    def _check_parameters(self) -> None:
+        super()._check_parameters()
+        if self.training not in TRAINING_CHOICES:
+            raise ValueError(f"training must be one of {', '.join(map(repr, TRAINING_CHOICES))}, got {self.training!r}.")
+        for name in ("free_run_steps", "sequence_stride"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be a positive int, got {value!r}.")
+
+    def _train(self, train: Transitions, validation: Transitions, generator: torch.Generator) -> pd.DataFrame:
+        """``"free_run"``: warm up on ``history`` observed steps, then ``free_run_steps`` steps
+        on the model's own f and c under the recorded actions, with the loss on those
+        (squared error in units of each variable's std); ``"one_step"``: the windowed model's."""
+        if self.training == "one_step":
+            return super()._train(train, validation, generator)
+        options = {"history": self.history, "steps": self.free_run_steps, "stride": self.sequence_stride,
+                   "predicted": self._predicted}
+        as_tensors = lambda arrays: tuple(torch.as_tensor(a, dtype=torch.float32, device=self.device) for a in arrays)
+        train_inputs = as_tensors(free_run_sequences(train, **options))
+        validation_inputs = as_tensors(free_run_sequences(validation, **options))
+        scale = torch.as_tensor(self.observation_std_[self._predicted], dtype=torch.float32, device=self.device)
+
+        def losses(tensors: tuple[torch.Tensor, ...]) -> torch.Tensor:
+            windows, actions, targets = tensors
+            hidden, current = self._warm_up(windows), windows[:, 0]
+            total = torch.zeros(len(PREDICTED), device=self.device)
+            for step in range(actions.shape[1]):
+                current, hidden = self._transition(current, hidden, actions[:, step])
+                error = (current.index_select(1, self._predicted_index) - targets[:, step]) / scale
+                total = total + error.square().mean(0)
+            return total / actions.shape[1]
+
+        return train_with_early_stopping(
+            list(self.nets_.parameters()),
+            [list(net.parameters()) for net in self.nets_],
+            lambda indices: losses(tuple(tensor[indices] for tensor in train_inputs)),
+            lambda: mean_over_parts(losses, validation_inputs, size=2048),
+            len(train_inputs[0]),
+            self._training_settings("rolling"),
+            generator=generator,
+            group_names=list(PREDICTED),
+        )
+
+    def get_params(self) -> dict[str, Any]:
+        return {**super().get_params(), "training": self.training, "free_run_steps": self.free_run_steps,
+                "sequence_stride": self.sequence_stride}
 
     @property
     def state_width(self) -> int:
@@ -55,12 +142,8 @@ class RollingWorldModel(RecurrentWorldModel):
         if windows.ndim != 3 or tuple(windows.shape[1:]) != expected:
             raise ValueError(f"windows must have shape (batch, {expected[0]}, {expected[1]}) (index 0 newest), "
                              f"got {tuple(windows.shape)}.")
-        sequence = (windows.flip(1) - self._mean) / self._std
-        hidden = []
         with torch.no_grad():
-            for net, features in zip(self.nets_, self._features):
-                _, last = net.gru(sequence.index_select(2, features))
-                hidden.append(last[-1])
+            hidden = self._warm_up(windows)
         return torch.cat([windows.reshape(len(windows), -1), *hidden], dim=1).contiguous()
 
     def step(self, states: torch.Tensor, actions: torch.Tensor) -> StepResult:
@@ -85,19 +168,33 @@ class RollingWorldModel(RecurrentWorldModel):
 
     def _advance(self, states: torch.Tensor, actions: torch.Tensor, width: int) -> torch.Tensor:
         n_states = len(self.state_names)
-        current = states[:, :n_states]
         hidden = states[:, width:].view(len(states), len(PREDICTED), self.hidden_size)
-        new = self._apply_action(current, actions)
-        context = torch.cat([actions, ((new - self._mean) / self._std).index_select(1, self._steerings)], dim=1)
-        changes = torch.stack([net.head(torch.cat([hidden[:, index], context], dim=1)).squeeze(1)
-                               for index, net in enumerate(self.nets_)], dim=1) * self._change_std
-        new[:, self._predicted_index] = current.index_select(1, self._predicted_index) + changes
+        new, next_hidden = self._transition(states[:, :n_states], list(hidden.unbind(1)), actions)
+        return torch.cat([new, states[:, : width - n_states], *next_hidden], dim=1)
+
+    def _transition(self, current: torch.Tensor, hidden: list[torch.Tensor],
+                    actions: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """The next observation and hidden states from the newest observation and the hidden states.
+
+        Differentiable: free-running training unrolls it (no in-place writes on its inputs).
+        """
+        after_action = self._apply_action(current, actions)
+        context = torch.cat([actions, ((after_action - self._mean) / self._std).index_select(1, self._steerings)], dim=1)
+        changes = torch.stack([net.head(torch.cat([state, context], dim=1)).squeeze(1)
+                               for state, net in zip(hidden, self.nets_)], dim=1) * self._change_std
+        predicted = current.index_select(1, self._predicted_index) + changes
+        new = after_action.index_copy(1, self._predicted_index, predicted)
         normalised = (new - self._mean) / self._std
         next_hidden = [
-            net.gru(normalised.index_select(1, features).unsqueeze(1), hidden[:, index].unsqueeze(0).contiguous())[1][-1]
-            for index, (net, features) in enumerate(zip(self.nets_, self._features))
+            net.gru(normalised.index_select(1, features).unsqueeze(1), state.unsqueeze(0).contiguous())[1][-1]
+            for state, net, features in zip(hidden, self.nets_, self._features)
         ]
-        return torch.cat([new, states[:, : width - n_states], *next_hidden], dim=1)
+        return new, next_hidden
+
+    def _warm_up(self, windows: torch.Tensor) -> list[torch.Tensor]:
+        """Each net's hidden state after reading ``windows`` (index 0 newest) from the oldest on."""
+        sequence = (windows.flip(1) - self._mean) / self._std
+        return [net.gru(sequence.index_select(2, features))[1][-1] for net, features in zip(self.nets_, self._features)]
 
     def _check_rolling_batch(self, states: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         states = torch.as_tensor(states, device=self.device).to(torch.float32)

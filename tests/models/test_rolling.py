@@ -97,3 +97,32 @@ def test_windows_instead_of_rolling_states_are_refused_with_what_to_do(models):
         rolling.step(torch.zeros(4, HISTORY, 6), torch.zeros(4, 3))
     with pytest.raises(ValueError, match=re.escape(f"windows must have shape (batch, {HISTORY}, 6)")):
         rolling.rollout_states(torch.zeros(4, 6))
+
+
+def test_free_run_sequences_stay_within_episodes_and_pair_actions_with_their_outcomes(ib_data):
+    from gprl.models.free_run import free_run_sequences
+
+    predicted = [IB_OBSERVATION_NAMES.index("f"), IB_OBSERVATION_NAMES.index("c")]
+    windows, actions, targets = free_run_sequences(ib_data, history=4, steps=3, stride=7, predicted=predicted)
+    assert windows.shape[1:] == (4, 6) and actions.shape[1:] == (3, 3) and targets.shape[1:] == (3, 2)
+    states, episodes = ib_data.states, ib_data.episodes
+    row = int(np.flatnonzero((states == windows[5, 0]).all(1))[0])  # the newest observation's row
+    np.testing.assert_array_equal(windows[5, 3], states[row - 3])  # oldest last
+    np.testing.assert_array_equal(actions[5, 2], ib_data.actions[row + 2])
+    np.testing.assert_array_equal(targets[5, 2], ib_data.next_states[row + 2][predicted])
+    assert len(set(episodes[row - 3 : row + 3])) == 1
+    per_episode = len(range(4 - 1, 300 - 3 + 1, 7))  # the newest rows of windows, every 7th, in each episode
+    assert len(windows) == ib_data.n_episodes * per_episode
+    with pytest.raises(ValueError, match="episodes of at least history \\+ steps = 400 transitions"):
+        free_run_sequences(ib_data, history=30, steps=370, stride=1, predicted=predicted)
+
+
+def test_free_run_training_lowers_the_free_running_error(ib_data):
+    model = RollingWorldModel(history=8, free_run_steps=10, sequence_stride=3, max_epochs=6, seed=0,
+                              progress=False).fit(ib_data)
+    history = model.training_history_
+    first, best = history[history["epoch"] == history["epoch"].min()], history.groupby("group")["validation_loss"].min()
+    assert (best.to_numpy() < first.set_index("group").loc[best.index, "validation_loss"].to_numpy()).all()
+    assert model.get_params()["training"] == "free_run"
+    with pytest.raises(ValueError, match="training must be one of 'free_run', 'one_step'"):
+        RollingWorldModel(training="both").fit(ib_data)
