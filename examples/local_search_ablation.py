@@ -29,7 +29,7 @@ import pandas as pd
 
 from gprl import load_front
 from gprl.atomic import write_atomically
-from gprl.cli.run import run_pipeline
+from gprl.cli.shared_runs import front_table, median_fronts, run_sharing
 from gprl.envs.registry import get_benchmark
 from gprl.settings import experiment_settings
 
@@ -54,21 +54,9 @@ def run_ablation(out: Path, *, benchmarks: list[str], seeds: list[int], scale: s
         for variant, options in VARIANTS.items():
             for seed in seeds:
                 directory = out / benchmark.slug / f"{variant}-seed{seed}"
-                if (directory / "front_real.csv").is_file() and (directory / "history.csv").is_file():
+                if not run_sharing(base.replace(seed=seed, **options), directory, shared):
                     logger.info("%s done already", directory)
-                else:
-                    first = not (shared / "model").is_dir()
-                    settings = base.replace(seed=seed, **options)
-                    run_pipeline(
-                        settings, directory,
-                        data_path=None if first else shared / "data.parquet",
-                        model_path=None if first else shared / "model",
-                        resume=(directory / "checkpoint.json").is_file(),
-                        progress=False,
-                    )
-                    if first:  # the first run's data and model serve every other run
-                        _share(directory, shared)
-                fronts.append(_front_table(directory).assign(benchmark=benchmark.id, variant=variant, seed=seed))
+                fronts.append(front_table(directory).assign(benchmark=benchmark.id, variant=variant, seed=seed))
                 history = pd.read_csv(directory / "history.csv").iloc[1:]
                 front = load_front(directory / "front.json")
                 runs.append({"benchmark": benchmark.id, "variant": variant, "seed": seed,
@@ -76,46 +64,7 @@ def run_ablation(out: Path, *, benchmarks: list[str], seeds: list[int], scale: s
                              "front_size": len(front),
                              "median_seconds_per_generation": float(history["seconds"].median()),
                              "best_model_return": front.best().model_return})
-    return summarise(pd.concat(fronts, ignore_index=True)), pd.DataFrame(runs)
-
-
-def _share(directory: Path, shared: Path) -> None:
-    """Copy the first run's data and model to ``shared`` (atomically: a half copy is never used)."""
-    import shutil
-
-    staging = shared.with_name(shared.name + ".partial")
-    shutil.rmtree(staging, ignore_errors=True)
-    staging.mkdir(parents=True)
-    shutil.copy2(directory / "data.parquet", staging / "data.parquet")
-    shutil.copytree(directory / "model", staging / "model")
-    staging.rename(shared)
-
-
-def _front_table(directory: Path) -> pd.DataFrame:
-    """One run's front: complexity, model return and a ``real_return_<protocol>`` per start protocol."""
-    real = pd.read_csv(directory / "front_real.csv")
-    table = real.pivot_table(index=["complexity", "model_return"], columns="start_states", values="real_return")
-    table.columns = [f"real_return_{protocol}" for protocol in table.columns]
-    return table.reset_index()
-
-
-def summarise(fronts: pd.DataFrame) -> pd.DataFrame:
-    """Per benchmark, variant and complexity level: medians over seeds of the best entry so far."""
-    rows = []
-    for (benchmark, variant), group in fronts.groupby(["benchmark", "variant"]):
-        real_columns = [column for column in group.columns if column.startswith("real_return_")
-                        and group[column].notna().any()]
-        for level in sorted(group["complexity"].unique()):
-            best = []
-            for _, run in group.groupby("seed"):
-                simpler = run[run["complexity"] <= level]
-                if len(simpler):
-                    best.append(simpler.loc[simpler["model_return"].idxmax()])
-            picked = pd.DataFrame(best)
-            rows.append({"benchmark": benchmark, "variant": variant, "complexity": level, "n_seeds": len(picked),
-                         "median_model_return": float(picked["model_return"].median()),
-                         **{f"median_{column}": float(picked[column].median()) for column in real_columns}})
-    return pd.DataFrame(rows)
+    return median_fronts(pd.concat(fronts, ignore_index=True), by=["benchmark", "variant"]), pd.DataFrame(runs)
 
 
 def main(argv: list[str] | None = None) -> int:

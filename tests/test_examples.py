@@ -194,3 +194,19 @@ def test_local_search_ablation_shares_one_model_and_resumes(tmp_path: Path) -> N
     with contextlib.redirect_stdout(io.StringIO()):
         assert ablation.main(arguments) == 0  # finished runs are read back, not rerun
     assert (slug / "paper-seed0" / "front.json").stat().st_mtime_ns == before
+
+
+def test_industrial_benchmark_experiment_shares_one_model_and_lists_the_figure_policies(tmp_path: Path) -> None:
+    experiment = load_example("industrial_benchmark")
+    arguments = ["--quick", "--out", str(tmp_path), "--seeds", "0", "1", "--world-model", "rolling"]
+    with contextlib.redirect_stdout(io.StringIO()) as printed:
+        assert experiment.main(arguments) == 0
+    assert "165.5 per step" in printed.getvalue()
+    weights = {(tmp_path / name / "model" / "weights.pt").read_bytes() for name in ("shared", "seed0", "seed1")}
+    assert len(weights) == 1  # both runs searched the one world model
+    assert json.loads((tmp_path / "seed1" / "config.json").read_text())["world_model"] == "rolling"
+    runs = pd.read_csv(tmp_path / "runs.csv")
+    assert runs["seed"].tolist() == [0, 1] and (runs["best_real_cost"] > 0).all()
+    summary = pd.read_csv(tmp_path / "summary.csv")
+    assert (summary["median_model_cost"] > 0).all() and summary["complexity"].is_monotonic_increasing
+    assert (tmp_path / "policies_21_29.md").read_text().startswith("# IB policies of complexity 21-29")
