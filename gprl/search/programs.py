@@ -144,7 +144,7 @@ class TreePrograms:
 
         Args:
             inputs: ``(n_rows, n_inputs)`` when all trees share their inputs, or
-                ``(n_groups, n_rows, n_inputs)`` where tree ``t`` reads slab ``t``'s group.
+                ``(n_groups, n_rows, n_inputs)`` where each tree reads the slab of its group.
         """
         import numba
 
@@ -167,7 +167,7 @@ class TreePrograms:
                            values.numpy(), sink.numpy())
                 start = stop
                 for block in self._blocks[level]:
-                    arguments = [sink.index_select(0, rows) for rows in block.arguments]
+                    arguments = [sink.index_select(0, argument_rows) for argument_rows in block.arguments]
                     arguments = [value != 0 if is_bool else value
                                  for value, is_bool in zip(arguments, block.boolean_arguments)]
                     result = torch.empty(len(block.nodes), n_rows, dtype=torch.float32)
