@@ -32,6 +32,7 @@ import numpy as np
 import torch
 
 from gprl.search import programs
+from gprl.search.program_compiler import compile_programs
 from gprl.search.programs import TreePrograms
 
 BOOL_TERMINALS = {"true": 1.0, "false": 0.0}
@@ -361,7 +362,7 @@ def compile_population(
             )
     n_groups = int(groups.max()) + 1 if len(groups) else 1
     if _programs_backend(backend, dtype, device):
-        return programs.compile_programs(trees, groups, primitive_set, n_groups=n_groups)
+        return compile_programs(trees, groups, primitive_set, n_groups=n_groups)
     builder = _TableBuilder(primitive_set)
     roots = [builder.add_tree(tree, int(group)) for tree, group in zip(trees, groups.tolist())]
     layout = _layout(builder, np.asarray(roots, dtype=np.int64), groups, primitive_set, n_groups)

@@ -22,9 +22,7 @@ whatever the primitive set; tests compare the two on random trees and edge value
 
 from __future__ import annotations
 
-import functools
 import importlib.util
-import operator
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
@@ -60,31 +58,6 @@ def checked_slabs(inputs: torch.Tensor, n_groups: int, n_inputs: int) -> torch.T
     return inputs
 
 
-def exact_operations(primitives: Mapping[str, Any]) -> tuple[dict[str, int], float]:
-    """The kernel's code of each primitive it computes exactly as the primitive's torch form,
-    and the protected division's epsilon.
-
-    A primitive qualifies only if its torch callable *is* the built-in one (a user's own
-    ``add`` does not), so a replaced primitive never silently runs built-in arithmetic.
-    """
-    from gprl.gp import builtins
-
-    plain = {"add": (operator.add, ADD), "sub": (operator.sub, SUB), "mul": (operator.mul, MUL),
-             "abs": (builtins._torch_abs, ABS), "if_then_else": (builtins._torch_if_then_else, IF),
-             "gt": (operator.gt, GT), "lt": (operator.lt, LT), "and_": (operator.and_, AND),
-             "or_": (operator.or_, OR)}
-    codes, epsilon = {}, 0.0
-    for name, primitive in primitives.items():
-        function = getattr(primitive, "torch", None)
-        if name in plain and function is plain[name][0]:
-            codes[name] = plain[name][1]
-        elif (name == "div" and isinstance(function, functools.partial)
-              and function.func is builtins._torch_protected_div and not function.args
-              and set(function.keywords) == {"epsilon"}):
-            codes[name], epsilon = DIV, float(function.keywords["epsilon"])
-    return codes, epsilon
-
-
 @dataclass(frozen=True)
 class _ExternalBlock:
     """External nodes of one level and name: one torch call computes them all."""
@@ -100,13 +73,14 @@ class TreePrograms:
 
     Same interface as :class:`~gprl.search.interpreter.CompiledPopulation` (``evaluate``,
     ``subset``, ``n_trees``, ``n_groups``). Build it with
-    :func:`~gprl.search.interpreter.compile_population`, which picks it on the CPU.
+    :func:`~gprl.search.interpreter.compile_population`, which picks it on the CPU
+    (:mod:`gprl.search.program_compiler` turns the trees into its tables).
 
     Every program writes one row of the *sink*: rows ``0 .. n_compiled_trees - 1`` are the
     trees' outputs, later rows the arguments of external nodes.
     """
 
-    def __init__(self, tables: _Tables, *, programs: np.ndarray, externals: np.ndarray, tree_rows: np.ndarray,
+    def __init__(self, tables: ProgramTables, *, programs: np.ndarray, externals: np.ndarray, tree_rows: np.ndarray,
                  program_group: np.ndarray, n_groups: int) -> None:
         self.tables = tables
         self.programs = programs  # ids of the programs to run, ordered by level
@@ -196,8 +170,9 @@ class TreePrograms:
 
 
 @dataclass(frozen=True)
-class _Tables:
-    """The compiled programs of a population (shared, never changed, by its subsets)."""
+class ProgramTables:
+    """The compiled programs of a population (shared, never changed, by its subsets); built by
+    :func:`gprl.search.program_compiler.compile_programs`."""
 
     n_inputs: int
     n_levels: int
@@ -226,251 +201,6 @@ class _Tables:
     @property
     def n_externals(self) -> int:
         return len(self.external_program)
-
-
-def compile_programs(trees: Sequence[Sequence[Any]], groups: np.ndarray, primitive_set: Any, *,
-                     n_groups: int) -> TreePrograms:
-    """Register programs for ``trees``; tree ``t`` reads input slab ``groups[t]``.
-
-    Each tree is split into programs at its external nodes (see the module docstring). The
-    programs of a tree depend only on its *shape*, its node names in prefix order, except for
-    the constants' values; local-search copies share their original's shape, so a shape is
-    worked out once (:class:`_Shape`) and its trees are laid out together with numpy.
-    """
-    codes, epsilon = exact_operations(primitive_set.primitives)
-    compiler = _ShapeCompiler(primitive_set, codes)
-    by_shape: dict[tuple[str, ...], list[int]] = {}
-    for index, tree in enumerate(trees):
-        by_shape.setdefault(tuple([node.name for node in tree]), []).append(index)
-    n_trees = len(trees)
-    groups = np.asarray(groups, dtype=np.int64)
-    parts: dict[str, list[np.ndarray]] = {key: [] for key in _PART_NAMES}
-    tree_program = np.zeros(n_trees, dtype=np.int64)
-    totals = {"instructions": 0, "constants": 0, "externals": 0, "programs": 0}
-    for shape_key, members in by_shape.items():
-        shape = compiler.shape(shape_key, trees[members[0]])
-        members_array = np.asarray(members, dtype=np.int64)
-        k = len(members)
-        instruction_base = totals["instructions"] + np.arange(k) * len(shape.code)
-        constant_base = totals["constants"] + np.arange(k) * len(shape.constant_positions)
-        external_base = totals["externals"] + np.arange(k) * len(shape.external_program)
-        program_base = totals["programs"] + np.arange(k) * len(shape.program_start)
-        code = np.tile(shape.code, (k, 1))
-        operand = code[:, 2].reshape(k, -1)
-        operand += np.where(shape.code[:, 0] == CONSTANT, 1, 0)[None, :] * constant_base[:, None]
-        operand += np.where(shape.code[:, 0] == EXTERNAL, 1, 0)[None, :] * external_base[:, None]
-        code[:, 2] = operand.reshape(-1)
-        parts["code"].append(code)
-        parts["constants"].append(compiler.constants(shape, [trees[member] for member in members]))
-        parts["program_start"].append((shape.program_start[None, :] + instruction_base[:, None]).reshape(-1))
-        parts["program_stop"].append((shape.program_stop[None, :] + instruction_base[:, None]).reshape(-1))
-        parts["program_root"].append(np.tile(shape.program_root, k))
-        parts["program_level"].append(np.tile(shape.program_level, k))
-        parts["program_group"].append(np.repeat(groups[members_array], len(shape.program_start)))
-        local_sink = shape.program_sink[None, :]
-        parts["program_sink"].append(np.where(local_sink < 0, members_array[:, None],
-                                              n_trees + 3 * external_base[:, None] + local_sink).reshape(-1))
-        parts["external_program"].append((shape.external_program[None, :] + program_base[:, None]).reshape(-1))
-        parts["external_level"].append(np.tile(shape.external_level, k))
-        parts["external_name"].append(np.tile(shape.external_name, k))
-        tree_program[members_array] = program_base  # a tree's root program is its first
-        totals["instructions"] += k * len(shape.code)
-        totals["constants"] += k * len(shape.constant_positions)
-        totals["externals"] += k * len(shape.external_program)
-        totals["programs"] += k * len(shape.program_start)
-    joined = {key: np.concatenate(items) if items else np.zeros(0, dtype=np.int64) for key, items in parts.items()}
-    n_externals = totals["externals"]
-    program_level = joined["program_level"].astype(np.int64)
-    tables = _Tables(
-        n_inputs=len(primitive_set.variable_names),
-        n_levels=int(program_level.max()) + 1 if len(program_level) else 1,
-        widest=max((len(tree) for tree in trees), default=1),
-        epsilon=epsilon,
-        code=joined["code"].reshape(-1, 5).astype(np.int64),
-        constants=joined["constants"].astype(np.float32),
-        program_start=joined["program_start"].astype(np.int64),
-        program_stop=joined["program_stop"].astype(np.int64),
-        program_root=joined["program_root"].astype(np.int64),
-        program_sink=joined["program_sink"].astype(np.int64),
-        program_level=program_level,
-        tree_program=tree_program,
-        external_program=joined["external_program"].astype(np.int64),
-        external_level=joined["external_level"].astype(np.int64),
-        external_name=joined["external_name"].astype(np.int64),
-        external_arguments=n_trees + 3 * np.arange(n_externals, dtype=np.int64)[:, None] + np.arange(3)[None, :],
-        external_names=tuple(compiler.external_names),
-        external_functions=dict(compiler.functions),
-        external_flags=dict(compiler.flags),
-    )
-    order = np.argsort(program_level, kind="stable")
-    return TreePrograms(tables, programs=order, externals=np.arange(n_externals), tree_rows=np.arange(n_trees),
-                        program_group=joined["program_group"].astype(np.int64), n_groups=n_groups)
-
-
-_PART_NAMES = ("code", "constants", "program_start", "program_stop", "program_root", "program_level",
-               "program_group", "program_sink", "external_program", "external_level", "external_name")
-
-
-@dataclass(frozen=True)
-class _Shape:
-    """The programs of every tree with one shape, with tree-local numbering.
-
-    ``code``'s CONSTANT operands index the tree's constants and EXTERNAL operands its
-    external nodes; ``program_sink`` is -1 for the tree's output (program 0) and
-    ``3 * external + slot`` for an argument of one of its external nodes.
-    """
-
-    code: np.ndarray
-    constant_positions: np.ndarray  # prefix position of each constant, -1 for a boolean terminal ...
-    fixed_values: np.ndarray  # ... whose value is this
-    program_start: np.ndarray
-    program_stop: np.ndarray
-    program_root: np.ndarray
-    program_sink: np.ndarray
-    program_level: np.ndarray
-    external_program: np.ndarray
-    external_level: np.ndarray
-    external_name: np.ndarray
-
-
-class _ShapeCompiler:
-    """Works out the :class:`_Shape` of each distinct shape once, and the external primitives used."""
-
-    def __init__(self, primitive_set: Any, codes: Mapping[str, int]) -> None:
-        self.primitive_set = primitive_set
-        self.codes = codes
-        self.variable_column = {name: index for index, name in enumerate(primitive_set.variable_names)}
-        self.external_names: list[str] = []
-        self.functions: dict[str, Any] = {}
-        self.flags: dict[str, tuple[bool, ...]] = {}
-        self._shapes: dict[tuple[str, ...], _Shape] = {}
-
-    def shape(self, key: tuple[str, ...], tree: Sequence[Any]) -> _Shape:
-        shape = self._shapes.get(key)
-        if shape is None:
-            shape = self._shapes[key] = self._work_out(tree)
-        return shape
-
-    def constants(self, shape: _Shape, trees: Sequence[Sequence[Any]]) -> np.ndarray:
-        """The constants of ``trees`` (all of ``shape``), tree after tree."""
-        from gprl.search.interpreter import constant_value
-
-        positions = shape.constant_positions.tolist()
-        fixed = shape.fixed_values.tolist()
-        column = self.variable_column
-        return np.asarray([constant_value(tree[position], column) if position >= 0 else value
-                           for tree in trees for position, value in zip(positions, fixed)], dtype=np.float64)
-
-    def _external_name(self, node: Any) -> int:
-        from gprl.search.interpreter import is_bool_type
-
-        name = node.name
-        if name not in self.functions:
-            primitive = self.primitive_set.primitives.get(name)
-            if primitive is None or not callable(getattr(primitive, "torch", None)):
-                raise ValueError(
-                    f"the primitive set has no torch implementation for node {name!r}; "
-                    f"known: {', '.join(sorted(self.primitive_set.primitives))}."
-                )
-            self.external_names.append(name)
-            self.functions[name] = primitive.torch
-            argument_types = getattr(node, "args", None) or [float] * node.arity
-            self.flags[name] = tuple(is_bool_type(kind) for kind in argument_types)
-        return self.external_names.index(name)
-
-    def _work_out(self, tree: Sequence[Any]) -> _Shape:
-        from gprl.search.interpreter import BOOL_TERMINALS, constant_value
-
-        children = _children(tree)
-        # Top down: where programs start and which program every node is in.
-        program_of = [0] * len(tree)
-        roots, sinks = [0], [-1]
-        external_program, external_name, argument_programs = [], [], []
-        external_at: dict[int, int] = {}
-        for position, node in enumerate(tree):
-            if node.arity == 0:
-                continue
-            if node.name in self.codes:
-                for child in children[position]:
-                    program_of[child] = program_of[position]
-                continue
-            external = len(external_program)
-            external_at[position] = external
-            external_program.append(program_of[position])
-            external_name.append(self._external_name(node))
-            argument_programs.append([])
-            for slot, child in enumerate(children[position]):
-                program_of[child] = len(roots)
-                argument_programs[external].append(len(roots))
-                roots.append(child)
-                sinks.append(3 * external + slot)
-        # Bottom up (reversed prefix order): each program's instructions.
-        instructions: list[list[tuple[int, int, int, int, int]]] = [[] for _ in roots]
-        constant_positions, fixed_values = [], []
-        for position in range(len(tree) - 1, -1, -1):
-            node = tree[position]
-            target = instructions[program_of[position]]
-            if node.arity == 0:
-                value = getattr(node, "value", None)
-                column = self.variable_column.get(value) if isinstance(value, str) else None
-                if column is None:
-                    column = self.variable_column.get(node.name)
-                if column is not None:
-                    target.append((VARIABLE, position, column, 0, 0))
-                    continue
-                if node.name in BOOL_TERMINALS:
-                    constant_positions.append(-1)
-                    fixed_values.append(BOOL_TERMINALS[node.name])
-                else:
-                    constant_value(node, self.variable_column)  # refuses a terminal that is neither
-                    constant_positions.append(position)
-                    fixed_values.append(0.0)
-                target.append((CONSTANT, position, len(constant_positions) - 1, 0, 0))
-            elif node.name in self.codes:
-                arguments = children[position]
-                target.append((self.codes[node.name], position, *arguments, *[0] * (3 - len(arguments))))
-            else:
-                target.append((EXTERNAL, position, external_at[position], 0, 0))
-        # Levels, bottom up: argument programs are numbered after the program that reads them.
-        program_level = [0] * len(roots)
-        external_level = [0] * len(external_program)
-        reads: list[list[int]] = [[] for _ in roots]
-        for external, program in enumerate(external_program):
-            reads[program].append(external)
-        for program in range(len(roots) - 1, -1, -1):
-            for external in reads[program]:
-                external_level[external] = max(program_level[p] for p in argument_programs[external])
-                program_level[program] = max(program_level[program], external_level[external] + 1)
-        lengths = np.asarray([len(items) for items in instructions], dtype=np.int64)
-        starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
-        return _Shape(
-            code=np.asarray([item for items in instructions for item in items], dtype=np.int64).reshape(-1, 5),
-            constant_positions=np.asarray(constant_positions, dtype=np.int64),
-            fixed_values=np.asarray(fixed_values, dtype=np.float64),
-            program_start=starts,
-            program_stop=starts + lengths,
-            program_root=np.asarray(roots, dtype=np.int64),
-            program_sink=np.asarray(sinks, dtype=np.int64),
-            program_level=np.asarray(program_level, dtype=np.int64),
-            external_program=np.asarray(external_program, dtype=np.int64),
-            external_level=np.asarray(external_level, dtype=np.int64),
-            external_name=np.asarray(external_name, dtype=np.int64),
-        )
-
-
-def _children(tree: Sequence[Any]) -> list[tuple[int, ...]]:
-    """Positions of each node's arguments, in order; refuses a tree that is not one prefix expression."""
-    children: list[tuple[int, ...]] = [()] * len(tree)
-    stack: list[int] = []
-    for position in range(len(tree) - 1, -1, -1):
-        arity = tree[position].arity
-        if len(stack) < arity:
-            raise ValueError(f"tree {tree} is not a valid prefix expression: {tree[position].name!r} lacks arguments.")
-        children[position] = tuple(stack.pop() for _ in range(arity))
-        stack.append(position)
-    if len(stack) != 1:
-        raise ValueError(f"tree {tree} is not a single prefix expression ({len(stack)} roots).")
-    return children
 
 
 @lru_cache(maxsize=None)
