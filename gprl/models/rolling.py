@@ -56,6 +56,8 @@ class RollingWorldModel(RecurrentWorldModel):
 
     registry_name = "rolling"
 
+    # The parent's parameters are spelled out, not passed as **options: a saved model's
+    # parameters are checked against this signature before the constructor sees them.
     def __init__(
         self,
         *,
