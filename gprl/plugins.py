@@ -13,12 +13,13 @@ from typing import Any
 
 from gprl.exceptions import PluginError, UnknownNameError
 
-GROUPS = ("gprl.world_models", "gprl.operators", "gprl.primitives")
+GROUPS = ("gprl.world_models", "gprl.operators", "gprl.primitives", "gprl.baselines")
 
 _KIND = {
     "gprl.world_models": "world model",
     "gprl.operators": "operator",
     "gprl.primitives": "primitive set",
+    "gprl.baselines": "baseline",
 }
 
 

@@ -30,7 +30,7 @@ from gprl.gp.cache_key import SimplifiedKey
 from gprl.search.cache import FitnessCache
 from gprl.search.inputs import InputColumns
 from gprl.search.interpreter import PrimitiveSetLike
-from gprl.search.rollout import PopulationRollout, Pruning
+from gprl.search.rollout import ActionSource, PopulationRollout, Pruning
 
 logger = logging.getLogger(__name__)
 
@@ -261,6 +261,34 @@ class ModelReturn:
             "model return of %d individuals: %d rolled out, %.2f s", len(policies), len(pending),
             time.perf_counter() - started,
         )
+        return fitness
+
+    def evaluate_batch(self, population: ActionSource, n_policies: int) -> np.ndarray:
+        """Fitness of ``n_policies`` policies given in batch form (no cache, no pruning).
+
+        ``population`` maps the policy inputs of every rollout row to actions like a compiled
+        population (:class:`~gprl.search.rollout.ActionSource`), e.g. a batch of neural-network
+        policies: they are scored on exactly the start states, horizon, discount and inputs
+        the equations are scored on. Rollouts that produce NaN or infinity get ``invalid_fitness``.
+        """
+        started = time.perf_counter()
+        if len(self.live_start_states) == 0:
+            fitness = np.full(n_policies, self._mean_return(np.zeros(n_policies)))
+        else:
+            group = max(1, self.max_rollout_rows // len(self.live_start_states))
+            parts = [self._rollouts.run_compiled(population.subset(np.arange(start, min(start + group, n_policies)))
+                                                 if n_policies > group else population,
+                                                 min(group, n_policies - start))
+                     for start in range(0, n_policies, group)]
+            live_sums, invalid = np.concatenate([part[0] for part in parts]), np.concatenate([part[1] for part in parts])
+            fitness = self._mean_return(live_sums)
+            bad = invalid | ~np.isfinite(fitness)
+            fitness[bad] = self.invalid_fitness
+            self.stats.n_nonfinite += int(bad.sum())
+        self.stats.n_calls += 1
+        self.stats.n_individuals += n_policies
+        self.stats.n_evaluations += n_policies
+        self.stats.seconds += time.perf_counter() - started
         return fitness
 
     def _check_individual(self, individual: Any, position: int) -> list[Any]:

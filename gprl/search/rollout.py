@@ -26,7 +26,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 import torch
@@ -107,13 +107,21 @@ class PopulationRollout:
             whether each policy produced NaN or infinity (bool), and whether it was pruned
             (bool; its return is then only a partial sum).
         """
-        with rollout_threads():
-            return self._run(policies, pruning)
+        return self.run_compiled(self._compile(policies), len(policies), pruning)
 
-    def _run(self, policies: list[list[Any]], pruning: Pruning | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        n_policies, n_start = len(policies), len(self.start_states)
+    @torch.no_grad()
+    def run_compiled(self, population: ActionSource, n_policies: int,
+                     pruning: Pruning | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`run` for policies already in batch form: anything that maps the inputs of
+        ``n_policies`` slabs to their actions like a compiled population (see
+        :class:`ActionSource`), e.g. a batch of neural-network policies."""
+        with rollout_threads():
+            return self._run(population, n_policies, pruning)
+
+    def _run(self, population: ActionSource, n_policies: int,
+             pruning: Pruning | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        n_start = len(self.start_states)
         block = _Block.start(self.start_states, n_policies)
-        population = self._compile(policies)
         rollout = _RolloutState(
             returns=torch.zeros(n_policies * n_start, dtype=torch.float64, device=self.device),
             invalid=torch.zeros(n_policies, dtype=torch.bool, device=self.device),
@@ -186,7 +194,7 @@ class PopulationRollout:
             terminals.reshape(-1).to(torch.bool),
         )
 
-    def _advance(self, block: _Block, population: CompiledPopulation, step: int, rollout: _RolloutState) -> None:
+    def _advance(self, block: _Block, population: ActionSource, step: int, rollout: _RolloutState) -> None:
         """One time step of every live row of ``block``: act, step the model, book rewards."""
         n_block, n_columns = block.active.shape
         state_shape = tuple(block.states.shape[2:])
@@ -250,6 +258,19 @@ class PopulationRollout:
             block.policy_ids.numpy(), rollout.returns.numpy(), rollout.invalid.numpy(),
             self._discounts[step], self._tails[step],
         )
+
+
+class ActionSource(Protocol):
+    """What a rollout asks of its policies: a :class:`CompiledPopulation` or any batch like it.
+
+    ``evaluate(inputs)`` maps inputs ``(n_policies, n_rows, n_inputs)`` (policy ``p`` reads
+    slab ``p``) to actions ``(n_policies * n_actions, n_rows)``, policy-major;
+    ``subset(kept)`` is the batch of the policies at positions ``kept`` only.
+    """
+
+    def evaluate(self, inputs: torch.Tensor) -> torch.Tensor: ...
+
+    def subset(self, groups: np.ndarray) -> ActionSource: ...
 
 
 @dataclass(frozen=True)
