@@ -49,8 +49,10 @@ def evaluate(
     """Score every policy of ``front`` (or a single ``Policy``) on the real task ``env``.
 
     Args:
-        front: a :class:`~gprl.front.ParetoFront` (from a search or ``gprl.load_front``) or
-            one :class:`~gprl.policy.Policy`.
+        front: a :class:`~gprl.front.ParetoFront` (from a search or ``gprl.load_front``),
+            one :class:`~gprl.policy.Policy`, or another policy object (callable on
+            observations, with a ``history`` window length, e.g. a
+            :class:`~gprl.baselines.networks.NeuralPolicy`).
         env: a benchmark name (``"cart-pole"``, ``"gprl/CartPole-v0"``), any registered
             gymnasium id, or a registry entry.
         start_states: ``"initial"`` (the task's start distribution) or ``"data"`` (states
@@ -212,7 +214,7 @@ def _evaluate_industrial_benchmark(
 
 def _entries(front: Any) -> list[FrontEntry]:
     """The front's entries, or a single policy as one entry of unknown complexity."""
-    if isinstance(front, Policy):
+    if isinstance(front, Policy) or _is_policy_like(front):
         return [FrontEntry(float("nan"), float("nan"), front)]
     if not isinstance(front, ParetoFront):
         raise TypeError(
@@ -222,6 +224,13 @@ def _entries(front: Any) -> list[FrontEntry]:
     if not len(front):
         raise ValueError("the front has no entries to evaluate.")
     return list(front)
+
+
+def _is_policy_like(candidate: Any) -> bool:
+    """Any other deployable policy, e.g. the NN baseline's: observations -> clipped actions,
+    with the window length (``history``) it reads."""
+    return callable(candidate) and isinstance(getattr(candidate, "history", None), int) and not isinstance(
+        candidate, (ParetoFront, type))
 
 
 def _progress(items: Sequence[Any], enabled: bool | None, description: str) -> Iterable[Any]:

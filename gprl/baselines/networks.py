@@ -185,6 +185,11 @@ class NeuralPolicy:
     action_low: np.ndarray
     action_high: np.ndarray
     normalization: tuple[np.ndarray, np.ndarray] | None = None
+    history: int = 0
+
+    def __str__(self) -> str:
+        nets = f"{self.layout.n_nets} nets" if self.layout.n_nets > 1 else "one net"
+        return f"NN policy ({nets}, tanh layers {list(self.layout.hidden)}, {self.layout.n_parameters} weights)"
 
     def raw_outputs(self, inputs: np.ndarray) -> np.ndarray:
         """Unclipped actions ``(n, n_actions)`` from policy inputs ``(n, n_inputs)``."""
@@ -204,7 +209,10 @@ class NeuralPolicy:
         (one observation: ``(n_actions,)``)."""
         observations = np.asarray(observations, dtype=np.float64)
         single = observations.ndim == 1
-        inputs = policy_inputs(observations.reshape(1, -1) if single else observations, self.normalization)
+        batch = observations.reshape(1, -1) if single else observations
+        if self.history and batch.ndim == 2:  # flattened windows (n, H * d), lag-major
+            batch = batch.reshape(len(batch), self.history, -1)
+        inputs = policy_inputs(batch, self.normalization)
         actions = np.clip(self.raw_outputs(inputs), self.action_low, self.action_high)
         return actions[0] if single else actions
 
@@ -250,6 +258,7 @@ class NeuralPolicy:
             "action_low": self.action_low.tolist(),
             "action_high": self.action_high.tolist(),
             "normalization": None if self.normalization is None else [part.tolist() for part in self.normalization],
+            "history": int(self.history),
         }
 
     @classmethod
@@ -273,6 +282,7 @@ class NeuralPolicy:
             None if normalization is None else tuple(
                 _vector(part, len(part) if isinstance(part, list) and len(part) <= layout.n_inputs else -1,
                         "normalization") for part in normalization),
+            _history(data.get("history", 0), layout.n_inputs),
         )
 
 
@@ -286,6 +296,12 @@ def _affine_text(weights: np.ndarray, bias: float, inputs: Sequence[str], *, tan
 def _grouped(term: str) -> str:
     """A term as a factor: names and calls as they are, sums in parentheses."""
     return f"({term})" if " " in term and not term.startswith("tanh(") else term
+
+
+def _history(value: Any, n_inputs: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0 or (value and n_inputs % value):
+        raise ValueError(f"history must be 0 or a window length dividing the {n_inputs} inputs, got {value!r:.40}.")
+    return value
 
 
 def _vector(values: Any, size: int, name: str) -> np.ndarray:

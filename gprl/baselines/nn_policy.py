@@ -59,6 +59,7 @@ class NeuralPolicyBaseline:
         fitness_: its model fitness, the number GPRL's front is compared with.
         history_: per iteration the best and median fitness of the samples, the best so far,
             the step size and the seconds.
+        start_states_, horizon_, gamma_, per_step_: what the fitness was computed on.
     """
 
     registry_name = "nn-policy"
@@ -146,11 +147,12 @@ class NeuralPolicyBaseline:
         self.policy_ = NeuralPolicy(
             layout, np.asarray(best_vector, dtype=np.float64), scaling, tuple(run.variables),
             np.asarray(model.action_low, dtype=np.float64), np.asarray(model.action_high, dtype=np.float64),
-            run.normalization,
+            run.normalization, run.history,
         )
         self.fitness_ = best_fitness
         self.history_ = pd.DataFrame.from_records(records)
         self.start_states_ = run.start_states
+        self.horizon_, self.gamma_, self.per_step_ = run.horizon, run.gamma, run.per_step
         return self
 
     def layout_for(self, n_inputs: int, n_actions: int, *, history: int) -> NetworkLayout:

@@ -142,6 +142,17 @@ def bench(arguments: argparse.Namespace) -> int:
     return 0
 
 
+def baseline(arguments: argparse.Namespace) -> int:
+    """``gprl baseline nn-policy RUN``: the paper's NN policy on the run's model, saved beside its front."""
+    from gprl.cli.baseline import run_nn_baseline
+
+    options = {key: value for key, value in (("n_generations", arguments.generations),
+                                             ("population_size", arguments.population_size),
+                                             ("seed", arguments.seed)) if value is not None}
+    print(run_nn_baseline(arguments.run, progress=_progress(arguments), **options).summary())
+    return 0
+
+
 def _progress(arguments: argparse.Namespace) -> bool | None:
     """``--no-progress`` silences the bars; otherwise they show when a person watches."""
     return False if arguments.no_progress else None

@@ -1,4 +1,4 @@
-"""The ``gprl`` command line: ``collect``, ``fit``, ``run``, ``evaluate``, ``bench``.
+"""The ``gprl`` command line: ``collect``, ``fit``, ``run``, ``evaluate``, ``bench``, ``baseline``.
 
 Every sub-command is a thin layer over the public Python API (handlers in
 :mod:`gprl.cli.commands`); it parses arguments, calls the library and prints a readable
@@ -57,6 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run(commands, handlers)
     _add_evaluate(commands, handlers)
     _add_bench(commands, handlers)
+    _add_baseline(commands, handlers)
     return parser
 
 
@@ -141,6 +142,18 @@ def _add_bench(commands: argparse._SubParsersAction, handlers: object) -> None:
     seed = _default("gprl.cli.bench:run_benchmarks", "seed")
     bench.add_argument("--seed", type=int, default=seed, help=f"seeds data, model and search (default: {seed})")
     bench.set_defaults(handler=handlers.bench)
+
+
+def _add_baseline(commands: argparse._SubParsersAction, handlers: object) -> None:
+    baseline = commands.add_parser("baseline", help="train a paper baseline on a run's data, model and fitness")
+    baseline.add_argument("name", choices=("nn-policy",), help="nn-policy: the paper's NN policy, trained by CMA-ES")
+    baseline.add_argument("run", type=Path, help="a gprl run directory (config.json, data.parquet, model/)")
+    function = "gprl.cli.baseline:run_nn_baseline"
+    baseline.add_argument("--generations", type=int, default=None, help=f"CMA-ES iterations (default: {_default(function, 'n_generations')})")
+    baseline.add_argument("--population-size", type=int, default=None, help="samples per iteration (default: CMA-ES' 4 + 3 ln n)")
+    baseline.add_argument("--seed", type=int, default=None, help=f"seeds CMA-ES (default: {_default(function, 'seed')}); the start states are the run's")
+    _add_progress(baseline)
+    baseline.set_defaults(handler=handlers.baseline)
 
 
 def _default(function: str, parameter: str) -> object:

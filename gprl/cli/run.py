@@ -105,9 +105,9 @@ def run_pipeline(
     # Real returns use the search's own discount (the benchmark's, --gamma's or --quality's).
     options = {"n_eval": settings.n_eval_start_states, "data": data, "progress": progress,
                "gamma": front.fitness_info["gamma"]}
-    scores = _real_scores(front, benchmark, settings, **options)
+    scores = real_scores(front, benchmark, settings, **options)
     scores.to_csv(directory / "front_real.csv", index=False)
-    zero = _real_scores(zero_action(front), benchmark, settings, **options)
+    zero = real_scores(zero_action(front), benchmark, settings, **options)
     zero.to_csv(directory / "zero_action_real.csv", index=False)
     return RunResult(directory, scores, search.history_, time.perf_counter() - started, zero)
 
@@ -120,7 +120,7 @@ def zero_action(front: ParetoFront) -> Policy:
                                action_names=front.actions)
 
 
-def _real_scores(
+def real_scores(
     policies: ParetoFront | Policy, benchmark: Any, settings: ExperimentSettings, *, n_eval: int,
     data: Transitions, progress: bool | None, gamma: float,
 ) -> pd.DataFrame:

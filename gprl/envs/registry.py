@@ -67,6 +67,10 @@ class Benchmark:
         physics: factory of the pure physics (``kind="physics"`` only).
         input_normalizations: named ``{state: (mean, std)}`` constants a search may normalise
             policy inputs by (``GPRL(normalize_inputs=name)``), e.g. the paper's for the IB.
+        paper_numbers: what Hein, Udluft & Runkler (2018) report for it, printed beside ours:
+            ``nn_policy_penalty`` and ``nn_policy_complexity`` (its NN policy on the model),
+            ``gprl_median_penalty`` and ``gprl_from_complexity`` (the GPRL median from that
+            complexity on, where the paper states one).
     """
 
     id: str
@@ -85,6 +89,7 @@ class Benchmark:
     physics: Callable[..., Any] | None = dataclasses.field(default=None, compare=False, repr=False)
     input_normalizations: Mapping[str, Mapping[str, tuple[float, float]]] = dataclasses.field(
         default_factory=dict, compare=False, repr=False)
+    paper_numbers: Mapping[str, float] = dataclasses.field(default_factory=dict, compare=False, repr=False)
 
     @property
     def name(self) -> str:
@@ -285,11 +290,15 @@ def _register_builtins() -> None:
         id="gprl/MountainCar-v0", aliases=("mountain-car",), kind="physics",
         horizon=MountainCarPhysics.horizon, gamma=MountainCarPhysics.gamma, absorbing="success",
         reward="known", state_names=MountainCarPhysics.state_names, physics=MountainCarPhysics,
+        paper_numbers={"nn_policy_penalty": 41.0, "nn_policy_complexity": 1581, "gprl_median_penalty": 41.8,
+                       "gprl_from_complexity": 5},
     ))
     register_benchmark(Benchmark(
         id="gprl/CartPole-v0", aliases=("cart-pole",), kind="physics",
         horizon=CartPolePhysics.horizon, gamma=CartPolePhysics.gamma, absorbing="failure",
         reward="known", state_names=CartPolePhysics.state_names, physics=CartPolePhysics,
+        paper_numbers={"nn_policy_penalty": 27.1, "nn_policy_complexity": 2471, "gprl_median_penalty": 27.5,
+                       "gprl_from_complexity": 13},
     ))
     # The paper reports the IB's return as the mean reward per step over T = 100 (γ = 1).
     register_benchmark(Benchmark(
@@ -298,6 +307,7 @@ def _register_builtins() -> None:
         reward="known", world_model="recurrent", n_transitions=100_000,
         evaluation_protocols=("data",), state_names=IB_OBSERVATION_NAMES,
         input_normalizations={"paper": PAPER_INPUT_NORMALIZATION},
+        paper_numbers={"nn_policy_penalty": 165.5, "nn_policy_complexity": 43617},
     ))
 
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
+import pandas as pd
 import pytest
 
 import gprl
@@ -200,3 +202,24 @@ def test_bench_quick_prints_one_json_record_per_measurement(capsys):
     assert step["kernel_backend"] == backends["default_backend"] == "compiled"
     assert backends["compiled_seconds_per_step"] > 0 and backends["torch_seconds_per_step"] > 0
     assert generation["speedup_vs_naive_deap"] > 1 and 0 <= cache["hit_rate"] <= 1
+
+
+def test_baseline_trains_the_nn_policy_in_a_run_directory(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["run", "mountain-car", "--out", str(out), "--population-size", "12", "--n-generations", "1",
+                 "--n-start-states", "20", "--n-eval-start-states", "30", "--no-progress"]) == 0
+    capsys.readouterr()
+    assert main(["baseline", "nn-policy", str(out), "--generations", "3", "--population-size", "6",
+                 "--no-progress"]) == 0
+    summary = capsys.readouterr().out
+    assert "complexity of the equivalent equation 1681 (paper: 1581)" in summary
+    record = json.loads((out / "nn_policy.json").read_text())
+    assert record["n_start_states"] == 20 and record["iterations"] == 3
+    assert {row["start_states"] for row in record["real"]} == {"initial", "data"}
+    from gprl.baselines.networks import NeuralPolicy
+
+    policy = NeuralPolicy.from_dict(record["policy"])
+    assert policy(np.array([-0.5, 0.0])).shape == (1,)
+    assert len(pd.read_csv(out / "nn_policy_history.csv")) == 3
+    assert main(["baseline", "nn-policy", str(tmp_path)]) == 2
+    assert "is not a gprl run directory: it lacks config.json, data.parquet, model" in capsys.readouterr().err
