@@ -22,6 +22,7 @@ _EXPORTS = {
     "RecurrentWorldModel": "gprl.models.recurrent",
     "TrueDynamicsModel": "gprl.models.true_dynamics",
     "GPRL": "gprl.search.estimator",
+    "SymbolicRegressor": "gprl.regression.estimator",
     "ParetoFront": "gprl.front",
     "FrontEntry": "gprl.front",
     "Policy": "gprl.policy",

@@ -77,9 +77,6 @@ class SearchRun:
         self.n_actions = len(model.action_names)
         self.variables = policy_variables(model.state_names, self.history)
         self.primitive_set = primitive_set_for(search.primitives, self.variables)
-        weights = ComplexityWeights.for_primitive_set(self.primitive_set)
-        self.weights = weights.updated(search.complexity_weights) if search.complexity_weights else weights
-        self.limits = TreeLimits(search.max_depth, search.max_nodes, search.max_complexity)
         self.horizon, self.gamma, self.per_step = return_settings(search, self.benchmark, self.physics, self.history)
         self.rng = np.random.default_rng(search.seed)
         start_rng = np.random.default_rng(self.rng.integers(2**63))
@@ -106,6 +103,16 @@ class SearchRun:
             cache=True,
             cache_key=SimplifiedKey(self.primitive_set),
         )
+        self._set_up_search()
+
+    def _set_up_search(self) -> None:
+        """What every search has, whatever it scores: needs ``search``, ``primitive_set``,
+        ``n_actions``, ``rng`` and ``fitness`` (a callable on individuals with ``stats``,
+        ``cache`` and ``invalid_fitness``, as :class:`ModelReturn`)."""
+        search = self.search
+        weights = ComplexityWeights.for_primitive_set(self.primitive_set)
+        self.weights = weights.updated(search.complexity_weights) if search.complexity_weights else weights
+        self.limits = TreeLimits(search.max_depth, search.max_nodes, search.max_complexity)
         self.operators = build_operators(search.operators, self._constructor_arguments())
         self.new_random = NewRandom(self.operators.init)
         self.hall_of_fame = ParetoHallOfFame(self.weights, primitive_set=self.primitive_set)

@@ -1,0 +1,123 @@
+"""Regression error as a GP fitness: every tree of a generation evaluated on the data at once.
+
+The paper's symbolic-regression baseline scores an equation by its "regression error with
+respect to the NN policy" (§4, §5) without saying which; our reading [RECON]: the root mean
+squared error, with the mean squared and mean absolute errors selectable. The fitness is the
+negated error, so the GP engine maximises it as it does a model return, and the hall of fame
+keeps the lowest error per complexity.
+
+All trees are compiled into one population (:func:`~gprl.search.interpreter.compile_population`:
+register programs on the CPU) and run over the rows in chunks, accumulating each tree's
+error in float64, so memory stays bounded by ``chunk_rows`` whatever the data size.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from gprl.gp.cache_key import SimplifiedKey
+from gprl.search.cache import FitnessCache
+from gprl.search.interpreter import compile_population
+
+__all__ = ["METRICS", "RegressionError", "RegressionStats"]
+
+METRICS = ("rmse", "mse", "mae")
+INVALID_ERROR_FITNESS = -1.0e18  # a tree that gives NaN or infinity on some row
+
+
+@dataclass
+class RegressionStats:
+    """Counters the generation loop reads (the names :class:`~gprl.search.fitness.FitnessStats` uses)."""
+
+    n_calls: int = 0
+    n_individuals: int = 0
+    n_evaluations: int = 0
+    n_cache_hits: int = 0
+    n_duplicates: int = 0
+    n_nonfinite: int = 0
+    seconds: float = 0.0
+
+    def as_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+
+class RegressionError:
+    """Fitness ``−error(tree(X), y)`` of one-tree individuals.
+
+    Args:
+        inputs: ``(n_rows, n_features)``; column ``j`` is ``primitive_set.variable_names[j]``.
+        targets: ``(n_rows,)``.
+        primitive_set: the trees' primitive set.
+        metric: ``"rmse"`` (default), ``"mse"`` or ``"mae"``.
+        output_bounds: clip each prediction to ``(low, high)`` first (a policy's action
+            bounds: an equation is deployed clipped), or None.
+        chunk_rows: rows per interpreter call (bounds memory).
+    """
+
+    def __init__(self, inputs: np.ndarray, targets: np.ndarray, primitive_set: Any, *, metric: str = "rmse",
+                 output_bounds: tuple[float, float] | None = None, chunk_rows: int = 16_384) -> None:
+        if metric not in METRICS:
+            raise ValueError(f"metric must be one of {', '.join(METRICS)}, got {metric!r}.")
+        self.metric = metric
+        self.primitive_set = primitive_set
+        self.output_bounds = output_bounds
+        self.chunk_rows = chunk_rows
+        self.invalid_fitness = INVALID_ERROR_FITNESS
+        self._inputs = torch.as_tensor(np.ascontiguousarray(inputs, dtype=np.float32))
+        self._targets = np.array(targets, dtype=np.float64)  # a private, writable copy
+        self.cache = FitnessCache()
+        self.cache_key = SimplifiedKey(primitive_set)
+        self.stats = RegressionStats()
+
+    def __call__(self, individuals: Sequence[Any], *, must_beat: Sequence[float] | None = None) -> np.ndarray:
+        """Fitness of each individual (a list holding one tree); ``must_beat`` is not used here."""
+        started = time.perf_counter()
+        keys = [self.cache_key(list(individual)) for individual in individuals]
+        fitness = np.empty(len(individuals))
+        pending: dict[Any, list[int]] = {}
+        for position, key in enumerate(keys):
+            if key in pending:
+                pending[key].append(position)
+                self.stats.n_duplicates += 1
+            elif (cached := self.cache.get(key)) is not None:
+                fitness[position] = cached
+                self.stats.n_cache_hits += 1
+            else:
+                pending[key] = [position]
+        if pending:
+            trees = [individuals[positions[0]][0] for positions in pending.values()]
+            values = -self.errors(trees)
+            bad = ~np.isfinite(values)
+            values[bad] = self.invalid_fitness
+            self.stats.n_nonfinite += int(bad.sum())
+            for (key, positions), value in zip(pending.items(), values):
+                fitness[positions] = value
+                self.cache.put(key, float(value))
+            self.stats.n_evaluations += len(trees)
+        self.stats.n_calls += 1
+        self.stats.n_individuals += len(individuals)
+        self.stats.seconds += time.perf_counter() - started
+        return fitness
+
+    def errors(self, trees: Sequence[Any]) -> np.ndarray:
+        """The metric of each tree on all rows (NaN or inf where a prediction is not finite)."""
+        population = compile_population(trees, self.primitive_set)
+        total = np.zeros(len(trees))
+        finite = np.ones(len(trees), dtype=bool)
+        for start in range(0, len(self._targets), self.chunk_rows):
+            stop = min(start + self.chunk_rows, len(self._targets))
+            predictions = population.evaluate(self._inputs[start:stop]).to(torch.float64)
+            if self.output_bounds is not None:
+                predictions = predictions.clamp(*self.output_bounds)
+            residuals = predictions - torch.from_numpy(self._targets[start:stop]).unsqueeze(0)
+            finite &= torch.isfinite(residuals).all(1).numpy()
+            total += (residuals.abs() if self.metric == "mae" else residuals.square()).sum(1).numpy()
+        mean = total / len(self._targets)
+        errors = np.sqrt(mean) if self.metric == "rmse" else mean
+        return np.where(finite, errors, np.inf)

@@ -1,0 +1,81 @@
+"""gprl.SymbolicRegressor: the GP engine with a regression-error fitness, as a scikit-learn estimator."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+from sklearn.base import clone
+from sklearn.utils.estimator_checks import check_estimator
+
+import gprl
+from gprl.gp.complexity import text_complexity
+from gprl.regression.fitness import RegressionError
+from gprl.gp import default_primitive_set
+from gprl.gp.individual import tree_from_prefix_string
+
+SMALL = dict(population_size=60, n_generations=8, seed=2)
+
+
+@pytest.fixture(scope="module")
+def linear_law():
+    X = np.random.default_rng(0).uniform(-2, 2, size=(500, 3))
+    return X, 2.0 * X[:, 0] - X[:, 1]
+
+
+@pytest.fixture(scope="module")
+def fitted(linear_law):
+    X, y = linear_law
+    return gprl.SymbolicRegressor(population_size=200, n_generations=20, seed=0).fit(X, y)
+
+
+def test_it_finds_a_linear_law_and_its_front_improves_with_complexity(fitted, linear_law):
+    X, y = linear_law
+    front = fitted.pareto_front_
+    assert front["error"].min() < 1e-5
+    assert front["complexity"].is_monotonic_increasing and front["error"].is_monotonic_decreasing
+    assert front.loc[front["error"].idxmin(), "complexity"] <= 7  # 2*x0 - x1
+    np.testing.assert_allclose(fitted.predict(X), y, atol=1e-4)
+    assert fitted.score(X, y) > 0.999999
+
+
+def test_every_entry_lists_the_complexity_and_error_of_the_equation_it_prints(fitted, linear_law):
+    X, y = linear_law
+    for row in fitted.pareto_front_.itertuples():
+        assert text_complexity([row.expression], fitted.feature_names_) == row.complexity
+        rmse = np.sqrt(np.mean((fitted.predict(X, complexity=row.complexity) - y) ** 2))
+        assert rmse == pytest.approx(row.error, rel=1e-4, abs=1e-6)
+    with pytest.raises(ValueError, match="no entry of complexity 2.5"):
+        fitted.predict(X, complexity=2.5)
+    assert {symbol.name for symbol in fitted.sympy().free_symbols} == {"x0", "x1"}  # 2*x0 - x1
+    assert "x_{0}" in fitted.latex()
+
+
+def test_dataframe_columns_name_the_variables_where_they_are_valid_names(linear_law):
+    X, y = linear_law
+    named = gprl.SymbolicRegressor(**SMALL).fit(pd.DataFrame(X, columns=["theta", "omega", "x"]), y)
+    assert named.feature_names_ == ("theta", "omega", "x")
+    assert any("theta" in text for text in named.pareto_front_["expression"])
+    unnamed = gprl.SymbolicRegressor(**SMALL).fit(pd.DataFrame(X, columns=["a b", "tanh", "c"]), y)
+    assert unnamed.feature_names_ == ("x0", "x1", "x2")
+
+
+def test_errors_follow_the_metric_and_the_output_bounds():
+    primitive_set = default_primitive_set(("x0",))
+    X = np.array([[0.0], [1.0], [3.0]])
+    y = np.array([0.0, 1.0, 1.0])
+    tree = tree_from_prefix_string("x0", primitive_set)
+    assert RegressionError(X, y, primitive_set).errors([tree])[0] == pytest.approx(np.sqrt(4 / 3))
+    assert RegressionError(X, y, primitive_set, metric="mae").errors([tree])[0] == pytest.approx(2 / 3)
+    assert RegressionError(X, y, primitive_set, output_bounds=(-1.0, 1.0)).errors([tree])[0] == 0.0
+    broken = tree_from_prefix_string("div(x0, 0.0)", primitive_set)  # protected: finite
+    assert np.isfinite(RegressionError(X, y, primitive_set).errors([broken])[0])
+    with pytest.raises(ValueError, match="metric must be one of rmse, mse, mae"):
+        RegressionError(X, y, primitive_set, metric="r2")
+
+
+def test_it_is_a_scikit_learn_estimator():
+    estimator = gprl.SymbolicRegressor(population_size=16, n_generations=2, max_depth=3)
+    assert clone(estimator).get_params() == estimator.get_params()
+    assert estimator.set_params(metric="mae").metric == "mae"
+    check_estimator(estimator.set_params(metric="rmse"))
