@@ -143,12 +143,19 @@ def bench(arguments: argparse.Namespace) -> int:
 
 
 def baseline(arguments: argparse.Namespace) -> int:
-    """``gprl baseline nn-policy RUN``: the paper's NN policy on the run's model, saved beside its front."""
-    from gprl.cli.baseline import run_nn_baseline
+    """``gprl baseline nn-policy|sr RUN``: a paper baseline on the run's model, saved beside its front."""
+    from gprl.cli.baseline import run_nn_baseline, run_sr_baseline
 
     options = {key: value for key, value in (("n_generations", arguments.generations),
                                              ("population_size", arguments.population_size),
                                              ("seed", arguments.seed)) if value is not None}
+    if arguments.name == "sr":
+        if arguments.samples is not None:
+            options["n_samples"] = arguments.samples
+        print(run_sr_baseline(arguments.run, progress=_progress(arguments), **options).summary())
+        return 0
+    if arguments.samples is not None:
+        raise ValueError("--samples is the size of D̂ for the sr baseline; nn-policy trains on the run's start states.")
     print(run_nn_baseline(arguments.run, progress=_progress(arguments), **options).summary())
     return 0
 

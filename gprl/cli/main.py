@@ -146,12 +146,19 @@ def _add_bench(commands: argparse._SubParsersAction, handlers: object) -> None:
 
 def _add_baseline(commands: argparse._SubParsersAction, handlers: object) -> None:
     baseline = commands.add_parser("baseline", help="train a paper baseline on a run's data, model and fitness")
-    baseline.add_argument("name", choices=("nn-policy",), help="nn-policy: the paper's NN policy, trained by CMA-ES")
+    baseline.add_argument("name", choices=("nn-policy", "sr"),
+                          help="nn-policy: the paper's NN policy, trained by CMA-ES; sr: symbolic regression "
+                               "imitating it (needs nn-policy first)")
     baseline.add_argument("run", type=Path, help="a gprl run directory (config.json, data.parquet, model/)")
     function = "gprl.cli.baseline:run_nn_baseline"
-    baseline.add_argument("--generations", type=int, default=None, help=f"CMA-ES iterations (default: {_default(function, 'n_generations')})")
-    baseline.add_argument("--population-size", type=int, default=None, help="samples per iteration (default: CMA-ES' 4 + 3 ln n)")
-    baseline.add_argument("--seed", type=int, default=None, help=f"seeds CMA-ES (default: {_default(function, 'seed')}); the start states are the run's")
+    baseline.add_argument("--generations", type=int, default=None,
+                          help=f"nn-policy: CMA-ES iterations (default: {_default(function, 'n_generations')}); "
+                               "sr: GP generations (default: Table 2's at the run's scale)")
+    baseline.add_argument("--population-size", type=int, default=None,
+                          help="nn-policy: samples per iteration (default: CMA-ES' 4 + 3 ln n); sr: GP population "
+                               "(default: Table 2's at the run's scale)")
+    baseline.add_argument("--samples", type=int, default=None, help="sr: size of D̂ (default: Table 2's at the run's scale)")
+    baseline.add_argument("--seed", type=int, default=None, help=f"seeds CMA-ES or the GP (default: {_default(function, 'seed')}); the start states are the run's")
     _add_progress(baseline)
     baseline.set_defaults(handler=handlers.baseline)
 

@@ -61,6 +61,8 @@ class SymbolicRegressor(RegressorMixin, BaseEstimator):
         best_complexity_: the complexity of the entry with the lowest error, used by
             ``predict`` unless told otherwise.
         history_: one row per generation (best fitness = −error, front size, seconds...).
+        trees_: per front complexity, the GP tree in DEAP's prefix form (what
+            :func:`~gprl.gp.individual.tree_from_prefix_string` reads back).
         feature_names_: the equations' variable names (the DataFrame's columns where they
             are valid names, else ``x0, x1, ...``); n_features_in_ and feature_names_in_ as
             scikit-learn sets them.
@@ -143,11 +145,12 @@ class SymbolicRegressor(RegressorMixin, BaseEstimator):
         low, high = self.output_bounds if self.output_bounds is not None else (-np.inf, np.inf)
         entries = printed_front(
             (FrontEntry(complexity, fitness, Policy.from_tree(list(individual), run.primitive_set,
-                                                             action_low=low, action_high=high))
+                                                             action_low=low, action_high=high), tuple(individual))
              for complexity, fitness, individual in run.hall_of_fame.entries()),
             run.weights,
         )
         self.policies_ = {entry.complexity: entry.policy for entry in entries}
+        self.trees_ = {entry.complexity: str(entry.trees[0]) for entry in entries}
         self.pareto_front_ = pd.DataFrame({
             "complexity": [entry.complexity for entry in entries],
             "error": [-entry.model_return for entry in entries],

@@ -124,3 +124,32 @@ def test_the_baseline_is_registered():
     assert get_baseline("nn-policy") is NeuralPolicyBaseline
     assert NeuralPolicyBaseline().layout_for(180, 3, history=30) == NetworkLayout(180, (20,), 3, n_nets=3)
     assert NeuralPolicyBaseline().layout_for(4, 1, history=0) == NetworkLayout(4, (10, 10), 1)
+
+
+def test_per_action_fronts_combine_into_the_least_summed_error_per_complexity():
+    from gprl.cli.baseline import combine_fronts
+
+    first = [(1.0, 3.0, "a1"), (3.0, 1.0, "a3")]
+    second = [(1.0, 2.0, "b1"), (2.0, 0.5, "b2")]
+    combined = combine_fronts([first, second])
+    # 2: a1+b1 = 5; 3: a1+b2 = 3.5; 4: a3+b1 = 3 ; 5: a3+b2 = 1.5 -- each beats every simpler one
+    assert combined == [(2.0, 5.0, ("a1", "b1")), (3.0, 3.5, ("a1", "b2")), (4.0, 3.0, ("a3", "b1")),
+                        (5.0, 1.5, ("a3", "b2"))]
+    assert combine_fronts([[(1.0, 1.0, "x"), (2.0, 2.0, "y")]]) == [(1.0, 1.0, ("x",))]  # dominated: dropped
+
+
+def test_imitation_data_are_the_policys_own_live_states_and_actions(mountain_car):
+    from gprl.baselines.imitation import imitation_data
+
+    model, data = mountain_car
+    physics = get_benchmark("mountain-car").make_physics()
+    policy = random_policy(NetworkLayout(2, (3,), 1), seed=1)
+    policy = NeuralPolicy(policy.layout, policy.parameters, InputScaling(np.zeros(2), np.ones(2), np.zeros(1),
+                                                                         np.ones(1)),
+                          ("rho", "rho_dot"), np.array([-1.0]), np.array([1.0]))
+    observations, actions = imitation_data(model, policy, n_samples=300, horizon=50, protocol="initial",
+                                           physics=physics, transitions=data, round_size=10)
+    assert observations.shape == (300, 2) and actions.shape == (300, 1)
+    np.testing.assert_allclose(actions, policy(observations), atol=1e-6)
+    assert not physics.terminal(observations).any()
+    assert len(np.unique(observations, axis=0)) == 300  # drawn without replacement from distinct visited states

@@ -221,5 +221,13 @@ def test_baseline_trains_the_nn_policy_in_a_run_directory(tmp_path, capsys):
     policy = NeuralPolicy.from_dict(record["policy"])
     assert policy(np.array([-0.5, 0.0])).shape == (1,)
     assert len(pd.read_csv(out / "nn_policy_history.csv")) == 3
+    assert main(["baseline", "sr", str(out), "--population-size", "20", "--generations", "2", "--samples", "500",
+                 "--no-progress"]) == 0
+    assert "symbolic-regression baseline" in capsys.readouterr().out
+    regression = pd.read_csv(out / "sr_regression.csv")
+    assert regression["error"].is_monotonic_decreasing and set(regression["action"]) == {"force"}
+    front = gprl.load_front(out / "sr_front.json")
+    assert front.complexities == tuple(regression["complexity"])  # one action: the combined front is its front
+    assert set(pd.read_csv(out / "sr_front_real.csv")["start_states"]) == {"initial", "data"}
     assert main(["baseline", "nn-policy", str(tmp_path)]) == 2
     assert "is not a gprl run directory: it lacks config.json, data.parquet, model" in capsys.readouterr().err
