@@ -54,6 +54,10 @@ class SymbolicRegressor(RegressorMixin, BaseEstimator):
         chunk_rows: rows per interpreter call while scoring (bounds memory).
         population_size, n_generations, ...: the GP engine's settings, as :class:`~gprl.GPRL`
             documents them (Table 2 of the paper: MC 1,000 / 1,000; CPB and IB 10,000 / 1,000).
+        n_mutation_copies: copies per terminal mutation; 10 here [RECON], where GPRL's
+            default is N·r_a (the GA listing): at Table 2's SR population of 10,000 that would
+            be 1,000 copies of each of the 1,000 best, 10⁶ regressions on 70,000 rows per
+            generation; None gives N·r_a.
 
     Attributes (after ``fit``):
         pareto_front_: DataFrame, one row per front entry by complexity: ``complexity``,
@@ -73,7 +77,7 @@ class SymbolicRegressor(RegressorMixin, BaseEstimator):
         *,
         metric: str = "rmse",
         output_bounds: tuple[float, float] | None = None,
-        chunk_rows: int = 16_384,
+        chunk_rows: int = 2048,
         population_size: int = 1000,
         n_generations: int = 100,
         max_seconds: float | None = None,
@@ -85,7 +89,7 @@ class SymbolicRegressor(RegressorMixin, BaseEstimator):
         new_random_rate: float = 0.3,
         tournament_size: int = 3,
         local_search: str = "best",
-        n_mutation_copies: int | None = None,
+        n_mutation_copies: int | None = 10,
         min_depth: int = 1,
         max_depth: int = 5,
         max_nodes: int = 100,

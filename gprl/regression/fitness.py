@@ -7,14 +7,16 @@ negated error, so the GP engine maximises it as it does a model return, and the 
 keeps the lowest error per complexity.
 
 All trees are compiled into one population (:func:`~gprl.search.interpreter.compile_population`:
-register programs on the CPU) and run over the rows in chunks, accumulating each tree's
-error in float64, so memory stays bounded by ``chunk_rows`` whatever the data size.
+register programs on the CPU, ``tanh`` computed in the kernel: a regression error needs no
+torch-exact values) and run over the rows in chunks that stay in cache; a compiled pass
+accumulates each tree's error in float64.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Sequence
+from functools import lru_cache
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -57,11 +59,12 @@ class RegressionError:
         metric: ``"rmse"`` (default), ``"mse"`` or ``"mae"``.
         output_bounds: clip each prediction to ``(low, high)`` first (a policy's action
             bounds: an equation is deployed clipped), or None.
-        chunk_rows: rows per interpreter call (bounds memory).
+        chunk_rows: rows per interpreter call: small enough that a chunk's values for a whole
+            population stay in cache (they are read once, by a compiled reduction).
     """
 
     def __init__(self, inputs: np.ndarray, targets: np.ndarray, primitive_set: Any, *, metric: str = "rmse",
-                 output_bounds: tuple[float, float] | None = None, chunk_rows: int = 16_384) -> None:
+                 output_bounds: tuple[float, float] | None = None, chunk_rows: int = 2048) -> None:
         if metric not in METRICS:
             raise ValueError(f"metric must be one of {', '.join(METRICS)}, got {metric!r}.")
         self.metric = metric
@@ -107,17 +110,38 @@ class RegressionError:
 
     def errors(self, trees: Sequence[Any]) -> np.ndarray:
         """The metric of each tree on all rows (NaN or inf where a prediction is not finite)."""
-        population = compile_population(trees, self.primitive_set)
+        population = compile_population(trees, self.primitive_set, kernel_tanh=True)
         total = np.zeros(len(trees))
         finite = np.ones(len(trees), dtype=bool)
+        low, high = self.output_bounds if self.output_bounds is not None else (-np.inf, np.inf)
+        accumulate = _loss_kernel()
         for start in range(0, len(self._targets), self.chunk_rows):
             stop = min(start + self.chunk_rows, len(self._targets))
-            predictions = population.evaluate(self._inputs[start:stop]).to(torch.float64)
-            if self.output_bounds is not None:
-                predictions = predictions.clamp(*self.output_bounds)
-            residuals = predictions - torch.from_numpy(self._targets[start:stop]).unsqueeze(0)
-            finite &= torch.isfinite(residuals).all(1).numpy()
-            total += (residuals.abs() if self.metric == "mae" else residuals.square()).sum(1).numpy()
+            predictions = population.evaluate(self._inputs[start:stop]).numpy()
+            accumulate(predictions, self._targets[start:stop], np.float64(low), np.float64(high),
+                       self.metric == "mae", total, finite)
         mean = total / len(self._targets)
         errors = np.sqrt(mean) if self.metric == "rmse" else mean
         return np.where(finite, errors, np.inf)
+
+
+@lru_cache(maxsize=None)
+def _loss_kernel() -> Any:
+    """One pass over a chunk's predictions per tree: clip, residual, |r| or r², finiteness."""
+    from numba import njit, prange
+
+    @njit(parallel=True, cache=True, nogil=True)
+    def accumulate(predictions, targets, low, high, absolute, total, finite):
+        for tree in prange(predictions.shape[0]):
+            row_total = 0.0
+            ok = finite[tree]
+            for r in range(predictions.shape[1]):
+                value = np.float64(predictions[tree, r])
+                if not np.isfinite(value):
+                    ok = False
+                residual = min(max(value, low), high) - targets[r]
+                row_total += abs(residual) if absolute else residual * residual
+            total[tree] += row_total
+            finite[tree] = ok
+
+    return accumulate

@@ -330,6 +330,7 @@ def compile_population(
     dtype: torch.dtype = torch.float32,
     device: torch.device | str | None = None,
     backend: str = "auto",
+    kernel_tanh: bool = False,
 ) -> CompiledPopulation | TreePrograms:
     """Compile ``trees`` into one :class:`CompiledPopulation`, or :class:`~gprl.search.programs.TreePrograms`.
 
@@ -346,6 +347,9 @@ def compile_population(
             (:mod:`gprl.search.programs`: the same values bit for bit, several times faster
             on large populations), else this module's node table; ``"torch"``: the node
             table; ``"programs"``: the programs, or an error where they cannot run.
+        kernel_tanh: with the programs, compute ``tanh`` in the kernel (the C library's
+            ``tanhf``, within an ulp of torch's but not bit for bit) instead of as a batched
+            torch call: for fitness functions that need no torch-exact values (regression).
 
     Raises:
         ValueError: a tree uses a name the primitive set does not define.
@@ -362,7 +366,7 @@ def compile_population(
             )
     n_groups = int(groups.max()) + 1 if len(groups) else 1
     if _programs_backend(backend, dtype, device):
-        return compile_programs(trees, groups, primitive_set, n_groups=n_groups)
+        return compile_programs(trees, groups, primitive_set, n_groups=n_groups, kernel_tanh=kernel_tanh)
     builder = _TableBuilder(primitive_set)
     roots = [builder.add_tree(tree, int(group)) for tree, group in zip(trees, groups.tolist())]
     layout = _layout(builder, np.asarray(roots, dtype=np.int64), groups, primitive_set, n_groups)

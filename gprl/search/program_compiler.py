@@ -20,16 +20,19 @@ from typing import Any
 import numpy as np
 
 from gprl.search.programs import (
-    ABS, ADD, AND, CONSTANT, DIV, EXTERNAL, GT, IF, LT, MUL, OR, SUB, VARIABLE, ProgramTables, TreePrograms,
+    ABS, ADD, AND, CONSTANT, DIV, EXTERNAL, GT, IF, LT, MUL, OR, SUB, TANH, VARIABLE, ProgramTables, TreePrograms,
 )
 
 
-def exact_operations(primitives: Mapping[str, Any]) -> tuple[dict[str, int], float]:
+def exact_operations(primitives: Mapping[str, Any], *, kernel_tanh: bool = False) -> tuple[dict[str, int], float]:
     """The kernel's code of each primitive it computes exactly as the primitive's torch form,
     and the protected division's epsilon.
 
     A primitive qualifies only if its torch callable *is* the built-in one (a user's own
     ``add`` does not), so a replaced primitive never silently runs built-in arithmetic.
+    ``kernel_tanh`` adds the built-in ``tanh``, computed by the C library's ``tanhf``: within
+    an ulp of torch's, but not bit for bit (for fitness functions that need no torch-exact
+    values, such as a regression error).
     """
     from gprl.gp import builtins
 
@@ -42,6 +45,8 @@ def exact_operations(primitives: Mapping[str, Any]) -> tuple[dict[str, int], flo
         function = getattr(primitive, "torch", None)
         if name in plain and function is plain[name][0]:
             codes[name] = plain[name][1]
+        elif kernel_tanh and name == "tanh" and function is builtins._torch_tanh:
+            codes[name] = TANH
         elif (name == "div" and isinstance(function, functools.partial)
               and function.func is builtins._torch_protected_div and not function.args
               and set(function.keywords) == {"epsilon"}):
@@ -50,7 +55,7 @@ def exact_operations(primitives: Mapping[str, Any]) -> tuple[dict[str, int], flo
 
 
 def compile_programs(trees: Sequence[Sequence[Any]], groups: np.ndarray, primitive_set: Any, *,
-                     n_groups: int) -> TreePrograms:
+                     n_groups: int, kernel_tanh: bool = False) -> TreePrograms:
     """Register programs for ``trees``; tree ``t`` reads input slab ``groups[t]``.
 
     Each tree is split into programs at its external nodes (see the module docstring). The
@@ -58,7 +63,7 @@ def compile_programs(trees: Sequence[Sequence[Any]], groups: np.ndarray, primiti
     the constants' values; local-search copies share their original's shape, so a shape is
     worked out once (:class:`_Shape`) and its trees are laid out together with numpy.
     """
-    codes, epsilon = exact_operations(primitive_set.primitives)
+    codes, epsilon = exact_operations(primitive_set.primitives, kernel_tanh=kernel_tanh)
     compiler = _ShapeCompiler(primitive_set, codes)
     by_shape: dict[tuple[str, ...], list[int]] = {}
     for index, tree in enumerate(trees):

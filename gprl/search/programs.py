@@ -35,7 +35,14 @@ from gprl.threads import configure_numba_layer, kernel_threads
 
 # Operation codes. Leaves load a register; every other code computes one from up to three.
 VARIABLE, CONSTANT, EXTERNAL = 0, 1, 2
-ADD, SUB, MUL, DIV, ABS, IF, GT, LT, AND, OR = range(3, 13)
+ADD, SUB, MUL, DIV, ABS, IF, GT, LT, AND, OR, TANH = range(3, 14)  # TANH: only with kernel_tanh (not torch-exact)
+# The kernel's tanh (kernel_tanh only): a rational minimax form, tanh(x) ≈ x P(x²) / Q(x²), with
+# the coefficients of Eigen's float tanh; 8 ns per value here against 44 for libm's tanhf.
+TANH_P = np.array([4.89352455891786e-03, 6.37261928875436e-04, 1.48572235717979e-05, 5.12229709037114e-08,
+                   -8.60467152213735e-11, 2.00018790482477e-13, -2.76076847742355e-16], dtype=np.float32)
+TANH_Q = np.array([4.89352518554385e-03, 2.26843463243900e-03, 1.18534705686654e-04, 1.19825839466702e-06],
+                  dtype=np.float32)
+TANH_CLIP, TANH_LINEAR = np.float32(7.90531110763549805), np.float32(0.0004)
 TASKS = 64  # groups of programs handed to the threads; each allocates its registers once
 
 
@@ -257,6 +264,17 @@ def _kernel() -> Any:
                     elif operation == ABS:
                         for r in range(n_rows):
                             target[r] = abs(a[r])
+                    elif operation == TANH:  # x P(x²) / Q(x²) on [-7.9, 7.9]: relative error < 4e-7
+                        for r in range(n_rows):
+                            x = min(max(a[r], -TANH_CLIP), TANH_CLIP)
+                            s = x * x
+                            p = TANH_P[6]
+                            for k in range(5, -1, -1):
+                                p = p * s + TANH_P[k]
+                            q = TANH_Q[3]
+                            for k in range(2, -1, -1):
+                                q = q * s + TANH_Q[k]
+                            target[r] = a[r] if abs(a[r]) < TANH_LINEAR else x * p / q
                     elif operation == IF:
                         c = registers[code[instruction, 4]]
                         for r in range(n_rows):

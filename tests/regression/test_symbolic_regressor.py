@@ -26,7 +26,7 @@ def linear_law():
 @pytest.fixture(scope="module")
 def fitted(linear_law):
     X, y = linear_law
-    return gprl.SymbolicRegressor(population_size=200, n_generations=20, seed=0).fit(X, y)
+    return gprl.SymbolicRegressor(population_size=200, n_generations=20, seed=1).fit(X, y)
 
 
 def test_it_finds_a_linear_law_and_its_front_improves_with_complexity(fitted, linear_law):

@@ -94,3 +94,26 @@ def test_the_programs_backend_refuses_what_it_cannot_run_exactly():
         compile_population([tree], primitive_set, dtype=torch.float64, backend="programs")
     with pytest.raises(ValueError, match="backend must be one of"):
         compile_population([tree], primitive_set, backend="gpu")
+
+
+def test_kernel_tanh_agrees_with_torch_to_a_few_ulp_and_changes_nothing_else():
+    primitive_set = default_primitive_set(VARIABLES)
+    rng = np.random.default_rng(5)
+    trees = [random_tree(primitive_set, rng, max_depth=5) for _ in range(300)]
+    inputs = torch.from_numpy(random_inputs(rng, 200, dtype=np.float32))
+    exact = compile_population(trees, primitive_set, backend="torch").evaluate(inputs)
+    kernel = compile_population(trees, primitive_set, kernel_tanh=True)
+    assert kernel.tables.n_externals == 0  # every tanh ran in the kernel
+    fast = kernel.evaluate(inputs)
+    finite = torch.isfinite(exact) & (exact.abs() < 1e6)
+    assert torch.equal(torch.isfinite(fast), torch.isfinite(exact))
+    close = torch.isclose(fast[finite], exact[finite], rtol=1e-5, atol=1e-6)
+    assert float(close.double().mean()) > 0.999  # the rest: ulps amplified by a division, or a comparison flipped
+    no_tanh = [index for index, tree in enumerate(trees) if all(node.name != "tanh" for node in tree)]
+    assert len(no_tanh) > 20 and _same(fast[no_tanh], exact[no_tanh])
+    values = torch.linspace(-12, 12, 100_001).reshape(-1, 1).repeat(1, len(VARIABLES))
+    from gprl.gp.individual import tree_from_prefix_string
+
+    tree = tree_from_prefix_string(f"tanh({VARIABLES[0]})", primitive_set)
+    single = compile_population([tree], primitive_set, kernel_tanh=True).evaluate(values)[0]
+    assert float((single.double() - torch.tanh(values[:, 0].double())).abs().max()) < 4e-7
