@@ -14,6 +14,7 @@ accumulates each tree's error in float64.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from functools import lru_cache
@@ -79,9 +80,15 @@ class RegressionError:
         self.stats = RegressionStats()
 
     def __call__(self, individuals: Sequence[Any], *, must_beat: Sequence[float] | None = None) -> np.ndarray:
-        """Fitness of each individual (a list holding one tree); ``must_beat`` is not used here."""
+        """Fitness of each individual (a list holding one tree).
+
+        An individual with a finite ``must_beat`` is a local-search proposal: its freshly drawn
+        constants are never seen twice, so it skips the cache (as in ``ModelReturn``).
+        """
         started = time.perf_counter()
-        keys = [self.cache_key(list(individual)) for individual in individuals]
+        proposals = [False] * len(individuals) if must_beat is None else [math.isfinite(v) for v in must_beat]
+        keys = [("proposal", position) if proposal else self.cache_key(list(individual))
+                for position, (individual, proposal) in enumerate(zip(individuals, proposals))]
         fitness = np.empty(len(individuals))
         pending: dict[Any, list[int]] = {}
         for position, key in enumerate(keys):
@@ -101,7 +108,8 @@ class RegressionError:
             self.stats.n_nonfinite += int(bad.sum())
             for (key, positions), value in zip(pending.items(), values):
                 fitness[positions] = value
-                self.cache.put(key, float(value))
+                if not (isinstance(key, tuple) and key and key[0] == "proposal"):
+                    self.cache.put(key, float(value))
             self.stats.n_evaluations += len(trees)
         self.stats.n_calls += 1
         self.stats.n_individuals += len(individuals)
