@@ -186,23 +186,28 @@ def experiment_settings(benchmark: str | Benchmark, scale: str = "quick", *, see
     return ExperimentSettings(benchmark=entry.id, scale=scale, seed=seed, **row)
 
 
-# The symbolic-regression baseline: population / generations / samples of D̂.
+# The baselines: the SR population / generations / samples of D̂, and the NN policy's CMA-ES
+# iterations (the paper gives no count: 2,000 at paper scale, where our CPB net stopped improving).
 _SR_TABLE: dict[tuple[str, str], dict[str, int]] = {
     # Table 2 ("for symbolic regression"): MC 1,000/1,000/70,000.
-    ("gprl/MountainCar-v0", "paper"): {"population_size": 1000, "n_generations": 1000, "n_samples": 70_000},
+    ("gprl/MountainCar-v0", "paper"): {"population_size": 1000, "n_generations": 1000, "n_samples": 70_000,
+                                       "nn_generations": 2000},
     # Table 2: CPB 10,000/1,000/70,000; IB 10,000/1,000/100,000.
-    ("gprl/CartPole-v0", "paper"): {"population_size": 10_000, "n_generations": 1000, "n_samples": 70_000},
-    ("gprl/IndustrialBenchmark-v0", "paper"): {"population_size": 10_000, "n_generations": 1000, "n_samples": 100_000},
+    ("gprl/CartPole-v0", "paper"): {"population_size": 10_000, "n_generations": 1000, "n_samples": 70_000,
+                                    "nn_generations": 2000},
+    ("gprl/IndustrialBenchmark-v0", "paper"): {"population_size": 10_000, "n_generations": 1000,
+                                               "n_samples": 100_000, "nn_generations": 2000},
 }
 _SR_GENERIC = {
-    "smoke": {"population_size": 20, "n_generations": 2, "n_samples": 2000},
-    "quick": {"population_size": 500, "n_generations": 30, "n_samples": 20_000},
-    "paper": {"population_size": 1000, "n_generations": 1000, "n_samples": 70_000},
+    "smoke": {"population_size": 20, "n_generations": 2, "n_samples": 2000, "nn_generations": 3},
+    "quick": {"population_size": 500, "n_generations": 30, "n_samples": 20_000, "nn_generations": 150},
+    "paper": {"population_size": 1000, "n_generations": 1000, "n_samples": 70_000, "nn_generations": 2000},
 }
 
 
 def sr_settings(benchmark: str | Benchmark, scale: str = "quick") -> dict[str, int]:
-    """Population, generations and D̂ samples of the symbolic-regression baseline (Table 2 at ``paper``)."""
+    """The baselines' sizes: SR population, generations and D̂ samples (Table 2 at ``paper``), and
+    ``nn_generations``, the NN policy's CMA-ES iterations."""
     if scale not in SCALES:
         raise ValueError(f"scale must be one of {', '.join(SCALES)}, got {scale!r}.")
     return dict(_SR_TABLE.get((get_benchmark(benchmark).id, scale), _SR_GENERIC[scale]))

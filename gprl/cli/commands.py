@@ -160,6 +160,17 @@ def baseline(arguments: argparse.Namespace) -> int:
     return 0
 
 
+def reproduce(arguments: argparse.Namespace) -> int:
+    """``gprl reproduce [BENCHMARK ...]``: runs, baselines, tables, figures and REPORT.md."""
+    from gprl.cli.reproduce import DEFAULT_BENCHMARKS
+    from gprl.cli.reproduce import reproduce as run_experiments
+
+    report = run_experiments(arguments.benchmarks or DEFAULT_BENCHMARKS, scale=arguments.scale, n_runs=arguments.runs,
+                             workers=arguments.workers, out=arguments.out, progress=_progress(arguments))
+    print(f"report: {report}")
+    return 0
+
+
 def _progress(arguments: argparse.Namespace) -> bool | None:
     """``--no-progress`` silences the bars; otherwise they show when a person watches."""
     return False if arguments.no_progress else None

@@ -1,4 +1,4 @@
-"""The ``gprl`` command line: ``collect``, ``fit``, ``run``, ``evaluate``, ``bench``, ``baseline``.
+"""The ``gprl`` command line: ``collect``, ``fit``, ``run``, ``evaluate``, ``bench``, ``baseline``, ``reproduce``.
 
 Every sub-command is a thin layer over the public Python API (handlers in
 :mod:`gprl.cli.commands`); it parses arguments, calls the library and prints a readable
@@ -58,6 +58,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_evaluate(commands, handlers)
     _add_bench(commands, handlers)
     _add_baseline(commands, handlers)
+    _add_reproduce(commands, handlers)
     return parser
 
 
@@ -142,6 +143,23 @@ def _add_bench(commands: argparse._SubParsersAction, handlers: object) -> None:
     seed = _default("gprl.cli.bench:run_benchmarks", "seed")
     bench.add_argument("--seed", type=int, default=seed, help=f"seeds data, model and search (default: {seed})")
     bench.set_defaults(handler=handlers.bench)
+
+
+def _add_reproduce(commands: argparse._SubParsersAction, handlers: object) -> None:
+    reproduce = commands.add_parser("reproduce", help="the paper's experiments, baselines, tables and figures (resumable)")
+    function = "gprl.cli.reproduce:reproduce"
+    reproduce.add_argument("benchmarks", nargs="*", default=None,
+                           help="mountain-car, cart-pole, industrial-benchmark (default: all three)")
+    reproduce.add_argument("--scale", choices=SCALES, default=_default(function, "scale"),
+                           help=f"sizes of runs and baselines; paper = Table 2 (default: {_default(function, 'scale')})")
+    reproduce.add_argument("--runs", type=int, default=_default(function, "n_runs"),
+                           help=f"GPRL runs per benchmark, seeds 0, 1, ... (default: {_default(function, 'n_runs')})")
+    reproduce.add_argument("--workers", type=int, default=_default(function, "workers"),
+                           help=f"local processes for the runs, each with its share of the cores (default: {_default(function, 'workers')})")
+    reproduce.add_argument("--out", type=Path, default=Path(_default(function, "out")),
+                           help=f"results directory; rerun the same command to resume (default: {_default(function, 'out')})")
+    _add_progress(reproduce)
+    reproduce.set_defaults(handler=handlers.reproduce)
 
 
 def _add_baseline(commands: argparse._SubParsersAction, handlers: object) -> None:

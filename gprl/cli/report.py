@@ -1,0 +1,281 @@
+"""The report of ``gprl reproduce``: tables, the paper's figures and ``REPORT.md``, from files only.
+
+Everything here reads what the runs and baselines wrote (it never trains or searches), so the
+report can be rebuilt at any time from whatever runs exist. Per benchmark directory:
+
+* ``model_fronts.csv`` / ``fig_model_fronts.png`` -- the model penalty (−return) per complexity:
+  median and min–max over the runs of each run's best entry of that complexity or simpler,
+  the NN policy dashed (the paper's Fig. 3);
+* ``fig_sr_regression.png`` -- the SR baseline's regression-error front per action (Fig. 4);
+* ``real_fronts.csv`` / ``fig_real_fronts.png`` -- *squashed* real-plant fronts (Fig. 5): for
+  each complexity c the best real penalty among a run's entries of complexity ≤ c, median and
+  min–max over runs, for GPRL and SR, with the NN policy and the zero action, per start-state
+  protocol;
+* ``policies.md`` -- every run's equations of complexity 1–15 (21–29 for the IB; Figs. 6–8).
+
+``REPORT.md`` gathers the figures, Tables 1 and 2 from the configs and our numbers next to the
+paper's, with the scale and protocol behind each and where they differ.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from gprl.atomic import write_text_atomically
+from gprl.envs.registry import get_benchmark
+from gprl.settings import ExperimentSettings, sr_settings
+
+POLICY_LEVELS = {0: (1, 15), 30: (21, 29)}  # by history: MC/CPB Figs. 6-7, IB Fig. 8
+
+
+def write_report(out: Path, slugs: Sequence[str]) -> Path:
+    """Rebuild every benchmark's tables and figures and ``out/REPORT.md``; returns its path."""
+    sections = [benchmark_section(out / slug) for slug in slugs if (out / slug / "shared").is_dir()]
+    text = "\n".join([
+        "# Reproducing Hein, Udluft & Runkler (2018) with gprl", "",
+        "Made by `gprl reproduce`; rebuilt from the run directories each time it runs. Penalties are "
+        "−return (lower is better); the Industrial Benchmark's are mean costs per step. Real-plant "
+        "numbers come from held-out start states (a seed the searches never used).", "",
+        *sections,
+    ])
+    return write_text_atomically(out / "REPORT.md", text)
+
+
+def benchmark_section(directory: Path) -> str:
+    """One benchmark's tables, figures and Markdown section."""
+    settings = ExperimentSettings.from_dict(json.loads((directory / "shared" / "config.json").read_text()))
+    benchmark = get_benchmark(settings.benchmark)
+    runs = sorted(path for path in directory.glob("run-seed*") if (path / "front_real.csv").is_file())
+    baselines = directory / "baselines"
+    nn = json.loads((baselines / "nn_policy.json").read_text()) if (baselines / "nn_policy.json").is_file() else None
+    fronts = pd.concat([_front(run).assign(seed=int(run.name.removeprefix("run-seed"))) for run in runs],
+                       ignore_index=True) if runs else pd.DataFrame()
+    lines = [f"## {benchmark.id}", "", _settings_table(settings, len(runs)), ""]
+    if fronts.empty:
+        return "\n".join([*lines, "No finished run yet.", ""])
+    model = squashed(fronts, "model_penalty")
+    model.to_csv(directory / "model_fronts.csv", index=False)
+    real = pd.concat([squashed(fronts, f"real_penalty_{protocol}").assign(start_states=protocol, method="GPRL")
+                      for protocol in _protocols(fronts)], ignore_index=True)
+    sr = _sr_real(baselines)
+    if sr is not None:
+        real = pd.concat([real, sr], ignore_index=True)
+    real.to_csv(directory / "real_fronts.csv", index=False)
+    zero = _zero_action(runs[0])
+    figures = [_plot_model(directory, model, nn), _plot_sr(directory, baselines),
+               _plot_real(directory, real, nn, zero)]
+    _write_policies(directory, fronts, settings)
+    lines += ["| figure | file |", "|---|---|"] + [f"| {title} | ![{title}]({directory.name}/{name}) |"
+                                                  for title, name in figures if name] + [""]
+    lines += _numbers(benchmark, fronts, model, real, nn, zero, settings, directory)
+    return "\n".join(lines)
+
+
+def squashed(fronts: pd.DataFrame, column: str) -> pd.DataFrame:
+    """Per complexity level: median, min and max over runs of each run's best ``column`` (a
+    penalty) among its entries of that complexity or lower."""
+    levels = sorted(fronts["complexity"].unique())
+    rows = []
+    for level in levels:
+        best = [float(run.loc[run["complexity"] <= level, column].min()) for _, run in fronts.groupby("seed")
+                if (run["complexity"] <= level).any()]
+        best = [value for value in best if not math.isnan(value)]
+        if best:
+            rows.append({"complexity": level, "median": float(np.median(best)), "min": min(best), "max": max(best),
+                         "n_runs": len(best)})
+    return pd.DataFrame(rows)
+
+
+def _front(run: Path) -> pd.DataFrame:
+    """A run's entries: complexity, model penalty, real penalty per protocol, expression."""
+    real = pd.read_csv(run / "front_real.csv")
+    table = real.pivot_table(index=["complexity", "model_return", "expression"], columns="start_states",
+                             values="real_return", aggfunc="first").reset_index()
+    table = table.rename(columns={protocol: f"real_penalty_{protocol}" for protocol in real["start_states"].unique()})
+    for column in table.columns:
+        if column.startswith("real_penalty_"):
+            table[column] = -table[column]
+    return table.assign(model_penalty=-table["model_return"])
+
+
+def _protocols(fronts: pd.DataFrame) -> list[str]:
+    return [column.removeprefix("real_penalty_") for column in fronts.columns if column.startswith("real_penalty_")]
+
+
+def _sr_real(baselines: Path) -> pd.DataFrame | None:
+    path = baselines / "sr_front_real.csv"
+    if not path.is_file():
+        return None
+    real = pd.read_csv(path)
+    parts = []
+    for protocol, group in real.groupby("start_states"):
+        table = pd.DataFrame({"complexity": group["complexity"], "penalty": -group["real_return"]}).sort_values(
+            "complexity")
+        table["median"] = table["penalty"].cummin()  # squashed: best of complexity <= c
+        parts.append(table.assign(min=table["median"], max=table["median"], n_runs=1, start_states=protocol,
+                                  method="SR").drop(columns="penalty"))
+    return pd.concat(parts, ignore_index=True)
+
+
+def _zero_action(run: Path) -> dict[str, float]:
+    path = run / "zero_action_real.csv"
+    if not path.is_file():
+        return {}
+    table = pd.read_csv(path)
+    return {row.start_states: -float(row.real_return) for row in table.itertuples()}
+
+
+def _nn_real(nn: dict[str, Any] | None) -> dict[str, float]:
+    return {row["start_states"]: -float(row["real_return"]) for row in (nn or {}).get("real", [])}
+
+
+# ---------------------------------------------------------------------- figures
+def _axes(title: str, ylabel: str) -> tuple[Any, Any]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(figsize=(6.4, 4.0))
+    axes.set_title(title)
+    axes.set_xlabel("complexity")
+    axes.set_ylabel(ylabel)
+    axes.grid(alpha=0.3)
+    return figure, axes
+
+
+def _save(figure: Any, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+
+
+def _plot_model(directory: Path, model: pd.DataFrame, nn: dict[str, Any] | None) -> tuple[str, str]:
+    figure, axes = _axes("Pareto fronts on the world model (GPRL)", "model penalty")
+    axes.step(model["complexity"], model["median"], where="post", label="GPRL median")
+    axes.fill_between(model["complexity"], model["min"], model["max"], step="post", alpha=0.25, label="min-max")
+    if nn is not None:
+        axes.axhline(-nn["model_return"], linestyle="--", color="black", label="NN policy")
+    axes.legend()
+    _save(figure, directory / "fig_model_fronts.png")
+    return "model fronts (Fig. 3)", "fig_model_fronts.png"
+
+
+def _plot_sr(directory: Path, baselines: Path) -> tuple[str, str | None]:
+    path = baselines / "sr_regression.csv"
+    if not path.is_file():
+        return "SR regression error (Fig. 4)", None
+    table = pd.read_csv(path)
+    figure, axes = _axes("Symbolic regression of the NN policy", "regression error (RMSE)")
+    for action, group in table.groupby("action"):
+        axes.step(group["complexity"], group["error"], where="post", label=str(action))
+    axes.legend()
+    _save(figure, directory / "fig_sr_regression.png")
+    return "SR regression error (Fig. 4)", "fig_sr_regression.png"
+
+
+def _plot_real(directory: Path, real: pd.DataFrame, nn: dict[str, Any] | None,
+               zero: dict[str, float]) -> tuple[str, str]:
+    import matplotlib.pyplot as plt
+
+    protocols = list(dict.fromkeys(real["start_states"]))
+    figure, axes_list = plt.subplots(1, len(protocols), figsize=(6.4 * len(protocols), 4.0), squeeze=False)
+    for axes, protocol in zip(axes_list[0], protocols):
+        for method, group in real[real["start_states"] == protocol].groupby("method"):
+            axes.step(group["complexity"], group["median"], where="post", label=f"{method} median")
+            if method == "GPRL":
+                axes.fill_between(group["complexity"], group["min"], group["max"], step="post", alpha=0.25)
+        if protocol in _nn_real(nn):
+            axes.axhline(_nn_real(nn)[protocol], linestyle="--", color="black", label="NN policy")
+        if protocol in zero:
+            axes.axhline(zero[protocol], linestyle=":", color="grey", label="zero action")
+        axes.set_title(f"squashed real-plant fronts, {protocol} start states")
+        axes.set_xlabel("complexity")
+        axes.set_ylabel("real penalty")
+        axes.grid(alpha=0.3)
+        axes.legend()
+    _save(figure, directory / "fig_real_fronts.png")
+    return "squashed real-plant fronts (Fig. 5)", "fig_real_fronts.png"
+
+
+# ---------------------------------------------------------------------- tables and text
+def _settings_table(settings: ExperimentSettings, n_runs: int) -> str:
+    sizes = sr_settings(settings.benchmark, settings.scale)
+    return "\n".join([
+        f"Scale `{settings.scale}`, {n_runs} finished GPRL runs (seeds from 0), world model `{settings.world_model}`, "
+        f"start states `{settings.start_states}`.", "",
+        "| Table 2 | population | generations | training states / samples |", "|---|---|---|---|",
+        f"| GPRL | {settings.population_size:,} | {settings.n_generations:,} | {settings.n_start_states:,} |",
+        f"| symbolic regression | {sizes['population_size']:,} | {sizes['n_generations']:,} | {sizes['n_samples']:,} |",
+    ])
+
+
+def _numbers(benchmark: Any, fronts: pd.DataFrame, model: pd.DataFrame, real: pd.DataFrame,
+             nn: dict[str, Any] | None, zero: dict[str, float], settings: ExperimentSettings,
+             directory: Path) -> list[str]:
+    paper = benchmark.paper_numbers
+    from_complexity = paper.get("gprl_from_complexity")
+    rows = ["| quantity | gprl | paper |", "|---|---|---|"]
+    if nn is not None:
+        rows.append(f"| NN policy, model penalty | {-nn['model_return']:.4g} | {paper.get('nn_policy_penalty', '—')} |")
+        rows.append(f"| NN policy, complexity of its equation | {nn['complexity']:g} | "
+                    f"{paper.get('nn_policy_complexity', '—')} |")
+    if from_complexity is not None:
+        level = model[model["complexity"] >= from_complexity]
+        if len(level):
+            rows.append(f"| GPRL median model penalty from complexity {from_complexity} | "
+                        f"{level['median'].max():.4g} to {level['median'].min():.4g} | {paper['gprl_median_penalty']} |")
+    rows.append(f"| GPRL best model penalty (any run) | {fronts['model_penalty'].min():.4g} | — |")
+    for protocol, group in real.groupby("start_states"):
+        gprl = group[group["method"] == "GPRL"]
+        sr = group[group["method"] == "SR"]
+        rows.append(f"| real penalty, {protocol} starts: GPRL median (best level) | {gprl['median'].min():.4g} | — |")
+        if len(sr):
+            rows.append(f"| real penalty, {protocol} starts: SR (best entry) | {sr['median'].min():.4g} | — |")
+        if protocol in _nn_real(nn):
+            rows.append(f"| real penalty, {protocol} starts: NN policy | {_nn_real(nn)[protocol]:.4g} | — |")
+        if protocol in zero:
+            rows.append(f"| real penalty, {protocol} starts: zero action | {zero[protocol]:.4g} | — |")
+        if protocol in zero and len(sr):
+            better = _levels_where_better(gprl, sr)
+            rows.append(f"| complexities where GPRL's squashed median beats SR ({protocol}) | {better} | — |")
+    timing = directory / "timing.json"
+    if timing.is_file():
+        seconds = json.loads(timing.read_text()).get(settings.scale)
+        if seconds is not None:
+            rows.append(f"| wall time of this experiment here | {seconds / 3600:.2f} h | — |")
+    return [*rows, "", f"Policies of every run: [{directory.name}/policies.md]({directory.name}/policies.md).", ""]
+
+
+def _levels_where_better(gprl: pd.DataFrame, sr: pd.DataFrame) -> str:
+    levels = sorted(set(gprl["complexity"]) | set(sr["complexity"]))
+    better = []
+    for level in levels:
+        ours = gprl.loc[gprl["complexity"] <= level, "median"]
+        theirs = sr.loc[sr["complexity"] <= level, "median"]
+        if len(ours) and len(theirs) and ours.iloc[-1] < theirs.iloc[-1]:
+            better.append(f"{level:g}")
+    return ", ".join(better) if better else "none"
+
+
+def _write_policies(directory: Path, fronts: pd.DataFrame, settings: ExperimentSettings) -> None:
+    low, high = POLICY_LEVELS[30 if get_benchmark(settings.benchmark).history else 0]
+    chosen = fronts[(fronts["complexity"] >= low) & (fronts["complexity"] <= high)].sort_values(["complexity", "seed"])
+    protocols = _protocols(fronts)
+    lines = [f"# Policies of complexity {low}-{high}, every run", "",
+             "| complexity | seed | model penalty | " + " | ".join(f"real ({p})" for p in protocols) + " | policy |",
+             "|---" * (4 + len(protocols)) + "|"]
+    for row in chosen.to_dict("records"):
+        reals = " | ".join(f"{row[f'real_penalty_{p}']:.4g}" for p in protocols)
+        lines.append(f"| {row['complexity']:g} | {row['seed']} | {row['model_penalty']:.4g} | {reals} | "
+                     f"`{row['expression']}` |")
+    write_text_atomically(directory / "policies.md", "\n".join(lines) + "\n")

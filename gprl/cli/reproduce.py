@@ -1,0 +1,156 @@
+"""``gprl reproduce``: the paper's experiments, baselines, tables and figures from one command.
+
+Per benchmark, as the paper (§4): one data set and one world model (``OUT/<benchmark>/shared``;
+the model's seed is 0, separate from the search seeds), ``--runs`` GPRL searches on it
+(``OUT/<benchmark>/run-seed<s>``, each a ``gprl run`` directory), and both baselines trained
+on the same model with the same fitness (``OUT/<benchmark>/baselines``: the NN policy, then
+symbolic regression imitating it). Then the report (:mod:`gprl.cli.report`): CSV tables,
+the paper's figures as PNG and ``OUT/REPORT.md``.
+
+Idempotent and resumable: a finished step is skipped (its result files exist), a killed run
+resumes from its checkpoint, and the report is rebuilt from whatever runs exist. Runs go
+to ``--workers`` local processes, each limited to its share of the cores -- on two cores,
+oversubscribed thread pools made 3-4 searches side by side 10-20 times slower, not 2.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import multiprocessing
+import os
+import shutil
+import time
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+from gprl.atomic import write_json_atomically
+
+logger = logging.getLogger(__name__)
+
+DEFAULT_BENCHMARKS = ("mountain-car", "cart-pole", "industrial-benchmark")
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS", "GPRL_KERNEL_THREADS",
+                    "GPRL_ROLLOUT_THREADS")
+
+
+def reproduce(benchmarks: Sequence[str] = DEFAULT_BENCHMARKS, *, scale: str = "quick", n_runs: int = 10,
+              workers: int = 1, out: str | Path = "results", progress: bool | None = None) -> Path:
+    """Run (or resume) every experiment of ``benchmarks`` into ``out``; returns ``out/REPORT.md``."""
+    from gprl.cli.report import write_report
+    from gprl.envs.registry import get_benchmark
+    from gprl.settings import SCALES
+
+    if scale not in SCALES:
+        raise ValueError(f"--scale must be one of {', '.join(SCALES)}, got {scale!r}.")
+    for name, value in (("--runs", n_runs), ("--workers", workers)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{name} must be a positive integer, got {value!r}.")
+    entries = [get_benchmark(name) for name in benchmarks]  # an unknown name fails before any work
+    out = Path(out)
+    for benchmark in entries:
+        started = time.perf_counter()
+        directory = out / benchmark.slug
+        settings = _settings(benchmark.id, scale)
+        shared = prepare_shared(settings, directory / "shared", progress=progress)
+        seeds = list(range(n_runs))
+        todo = [seed for seed in seeds if not _finished(directory / f"run-seed{seed}")]
+        logger.info("%s: %d of %d runs to do", benchmark.id, len(todo), n_runs)
+        jobs = [(settings.replace(seed=seed).to_dict(), str(directory / f"run-seed{seed}"), str(shared))
+                for seed in todo]
+        _map(_run_one, jobs, workers)
+        run_baselines(settings, directory / "baselines", shared, progress=progress)
+        _add_seconds(directory / "timing.json", scale, time.perf_counter() - started)
+    return write_report(out, [benchmark.slug for benchmark in entries])
+
+
+def _settings(benchmark_id: str, scale: str) -> Any:
+    from gprl.settings import experiment_settings
+
+    return experiment_settings(benchmark_id, scale, seed=0)
+
+
+def prepare_shared(settings: Any, shared: Path, *, progress: bool | None) -> Path:
+    """The one data set and world model of a benchmark's experiments (made once, atomically)."""
+    from gprl.cli.run import world_model_options
+    from gprl.data import collect_transitions
+    from gprl.models import make
+
+    if (shared / "model").is_dir() and (shared / "data.parquet").is_file():
+        return shared
+    staging = shared.with_name(shared.name + ".partial")
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir(parents=True)
+    data = collect_transitions(settings.benchmark, settings.n_transitions, seed=settings.seed, progress=progress)
+    data.save(staging / "data.parquet")
+    options = world_model_options(settings.world_model, data, settings.model_options(), progress=progress)
+    make(settings.world_model, **options).fit(data).save(staging / "model")
+    write_json_atomically(staging / "config.json", settings.to_dict())
+    staging.rename(shared)
+    return shared
+
+
+def run_baselines(settings: Any, directory: Path, shared: Path, *, progress: bool | None) -> None:
+    """The NN policy and the SR baseline, in a run-like directory on the shared data and model."""
+    from gprl.cli.baseline import run_nn_baseline, run_sr_baseline
+    from gprl.settings import sr_settings
+
+    directory.mkdir(parents=True, exist_ok=True)
+    write_json_atomically(directory / "config.json", settings.to_dict())
+    for name in ("data.parquet", "model"):
+        target = directory / name
+        if not target.exists():
+            (shutil.copytree if (shared / name).is_dir() else shutil.copy2)(shared / name, target)
+    sizes = sr_settings(settings.benchmark, settings.scale)
+    if not (directory / "nn_policy.json").is_file():
+        print(run_nn_baseline(directory, n_generations=sizes["nn_generations"], progress=progress).summary())
+    if not (directory / "sr_summary.json").is_file():
+        print(run_sr_baseline(directory, progress=progress).summary())
+
+
+def _finished(directory: Path) -> bool:
+    return (directory / "front_real.csv").is_file() and (directory / "history.csv").is_file()
+
+
+def _run_one(job: tuple[dict[str, Any], str, str]) -> str:
+    """One GPRL run on the shared data and model (resumed where a checkpoint exists)."""
+    from gprl.cli.run import run_pipeline
+    from gprl.settings import ExperimentSettings
+
+    values, directory, shared = job
+    directory_path, shared_path = Path(directory), Path(shared)
+    run_pipeline(ExperimentSettings.from_dict(values), directory_path, data_path=shared_path / "data.parquet",
+                 model_path=shared_path / "model", resume=(directory_path / "checkpoint.json").is_file(),
+                 progress=False)
+    return directory
+
+
+def _map(function: Any, jobs: list[Any], workers: int) -> None:
+    """``function`` over ``jobs``: in this process for one worker, else in spawned processes with
+    their share of the cores each."""
+    if not jobs:
+        return
+    if workers == 1 or len(jobs) == 1:
+        for job in jobs:
+            logger.info("done: %s", function(job))
+        return
+    workers = min(workers, len(jobs))
+    threads = max(1, (os.cpu_count() or 1) // workers)
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(workers, mp_context=context, initializer=_limit_threads, initargs=(threads,)) as pool:
+        for directory in pool.map(function, jobs):
+            logger.info("done: %s", directory)
+
+
+def _limit_threads(threads: int) -> None:
+    """In a fresh worker, before torch or numba load: every thread pool gets ``threads``."""
+    for name in THREAD_VARIABLES:
+        os.environ[name] = str(threads)
+
+
+def _add_seconds(path: Path, scale: str, seconds: float) -> None:
+    """Wall time spent on a benchmark's experiment, summed over the invocations that worked on it."""
+    record = json.loads(path.read_text(encoding="utf-8")) if path.is_file() else {}
+    record[scale] = record.get(scale, 0.0) + seconds
+    write_json_atomically(path, record)

@@ -1,0 +1,43 @@
+"""gprl reproduce: runs on one shared model, both baselines, the report; killed and resumed."""
+
+from __future__ import annotations
+
+import json
+
+import pandas as pd
+
+from gprl.cli.main import main
+
+
+def test_reproduce_runs_everything_and_a_killed_run_resumes_to_the_same_results(tmp_path, capsys):
+    out = tmp_path / "results"
+    arguments = ["reproduce", "mountain-car", "--scale", "smoke", "--runs", "2", "--out", str(out), "--no-progress"]
+    assert main([*arguments, "--workers", "2"]) == 0
+    directory = out / "mountain-car"
+    report = (out / "REPORT.md").read_text()
+    for name in ("fig_model_fronts.png", "fig_sr_regression.png", "fig_real_fronts.png", "policies.md",
+                 "model_fronts.csv", "real_fronts.csv"):
+        assert (directory / name).is_file(), name
+        if name.endswith(".png"):
+            assert f"mountain-car/{name}" in report
+    assert "| NN policy, complexity of its equation | 1681 | 1581 |" in report
+    # every run and both baselines used the one shared model
+    shared = (directory / "shared" / "model" / "weights.pt").read_bytes()
+    for run in ("run-seed0", "run-seed1", "baselines"):
+        assert (directory / run / "model" / "weights.pt").read_bytes() == shared
+    front = (directory / "run-seed1" / "front.json").read_text()
+    real = pd.read_csv(directory / "real_fronts.csv")
+
+    # "kill" run 1 after its last checkpoint: its results are gone, the checkpoint is there
+    for name in ("front.json", "front_real.csv", "history.csv", "zero_action_real.csv"):
+        (directory / "run-seed1" / name).unlink()
+    (directory / "fig_real_fronts.png").unlink()
+    capsys.readouterr()
+    assert main(arguments) == 0
+    assert (directory / "run-seed1" / "front.json").read_text() == front
+    pd.testing.assert_frame_equal(pd.read_csv(directory / "real_fronts.csv"), real)
+    assert (directory / "fig_real_fronts.png").is_file()
+    assert "NN policy baseline" not in capsys.readouterr().out  # finished baselines are not trained again
+    assert json.loads((directory / "timing.json").read_text())["smoke"] > 0
+
+    assert main(["reproduce", "no-such-benchmark", "--out", str(out)]) == 2
