@@ -129,6 +129,18 @@ def evaluate(arguments: argparse.Namespace) -> int:
         print(scores.to_string(index=False))
     if arguments.out:
         scores.to_csv(arguments.out, index=False)
+    if env.kind != "gymnasium":
+        from gprl.cli.references import reference_lines, reference_policies
+
+        references = [
+            gprl.evaluate(policy, env, **given(arguments, "n_start_states", "start_states", "seed"),
+                          transitions=transitions, horizon=arguments.horizon, gamma=gamma, progress=False)
+            .assign(policy=name) for name, policy in reference_policies(front, env).items()
+        ]
+        table = pd.concat(references, ignore_index=True)
+        table["start_states"] = arguments.start_states or ("data" if env.kind == "industrial" else "initial")
+        print("For reference, real returns on the same start states:")
+        print("\n".join(reference_lines(table, env)))
     return 0
 
 

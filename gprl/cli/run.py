@@ -14,6 +14,9 @@ loses nothing and ``--resume`` continues the search from its last checkpoint::
                        every start-state protocol the benchmark reports (its registry entry)
     zero_action_real.csv  the same for the policy that always acts 0: the bar an equation
                        must clear to be worth deploying
+    reference_real.csv the zero action, the benchmark's simple controllers and, where start
+                       states are already absorbed, the floor no policy can beat
+                       (:mod:`gprl.cli.references`), on the same start states
 """
 
 from __future__ import annotations
@@ -53,6 +56,8 @@ class RunResult:
     history: pd.DataFrame
     seconds: float
     zero_action_scores: pd.DataFrame | None = None
+    reference_scores: pd.DataFrame | None = None
+    benchmark: Any = None
 
     def summary(self) -> str:
         """The readable front, with model and real returns, and the zero action's for reference."""
@@ -63,7 +68,12 @@ class RunResult:
             "Pareto front (model_return: on the world model; real_return/success_rate: on the real "
             f"task from fresh start states):\n{table}",
         ]
-        if self.zero_action_scores is not None:
+        if self.reference_scores is not None and self.benchmark is not None:
+            from gprl.cli.references import reference_lines
+
+            lines.append("For reference, real returns on the same start states:")
+            lines.extend(reference_lines(self.reference_scores, self.benchmark))
+        elif self.zero_action_scores is not None:
             zero = ", ".join(f"{row.real_return:.4g} ({row.start_states} starts)" for row in self.zero_action_scores.itertuples())
             lines.append(f"The zero action's real return, for reference: {zero}")
         return "\n".join(lines)
@@ -107,17 +117,31 @@ def run_pipeline(
                "gamma": front.fitness_info["gamma"]}
     scores = real_scores(front, benchmark, settings, **options)
     scores.to_csv(directory / "front_real.csv", index=False)
-    zero = real_scores(zero_action(front), benchmark, settings, **options)
+    references = reference_scores(front, benchmark, settings, **options)
+    zero = references[references["policy"] == "zero action"].drop(columns="policy")
     zero.to_csv(directory / "zero_action_real.csv", index=False)
-    return RunResult(directory, scores, search.history_, time.perf_counter() - started, zero)
+    references.to_csv(directory / "reference_real.csv", index=False)
+    return RunResult(directory, scores, search.history_, time.perf_counter() - started, zero, references, benchmark)
 
 
-def zero_action(front: ParetoFront) -> Policy:
-    """The policy that always acts 0 (clipped to the bounds), over the front's inputs."""
-    return Policy.from_strings(["0"] * len(front.actions), front.variables, action_low=front.action_low,
-                               action_high=front.action_high, history=front.history,
-                               normalization=front.normalization, division_epsilon=front.division_epsilon,
-                               action_names=front.actions)
+def reference_scores(front: ParetoFront, benchmark: Any, settings: ExperimentSettings, *, n_eval: int,
+                     data: Transitions, progress: bool | None, gamma: float) -> pd.DataFrame:
+    """Real scores of the reference policies, plus the floor where starts are already absorbed."""
+    from gprl.cli.references import reference_policies, return_floor
+
+    parts = [real_scores(policy, benchmark, settings, n_eval=n_eval, data=data, progress=progress, gamma=gamma)
+             .assign(policy=name) for name, policy in reference_policies(front, benchmark).items()]
+    table = pd.concat(parts, ignore_index=True).drop(columns=["complexity", "model_return", "expression"])
+    if benchmark.kind == "physics":
+        physics = benchmark.make_physics(**(data.env_kwargs or {}))
+        for protocol in benchmark.evaluation_protocols:
+            floor = return_floor(benchmark, physics, protocol=protocol, n=n_eval, transitions=data,
+                                 seed=settings.seed + EVALUATION_SEED_OFFSET,
+                                 horizon=settings.horizon or physics.horizon, gamma=gamma)
+            if floor is not None:
+                table.loc[len(table)] = {"real_return": floor, "success_rate": float("nan"), "start_states": protocol,
+                                         "policy": "floor (no policy does better)"}
+    return table[["policy", "start_states", "real_return", "success_rate"]]
 
 
 def real_scores(

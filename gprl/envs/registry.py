@@ -71,6 +71,8 @@ class Benchmark:
             ``nn_policy_penalty`` and ``nn_policy_complexity`` (its NN policy on the model),
             ``gprl_median_penalty`` and ``gprl_from_complexity`` (the GPRL median from that
             complexity on, where the paper states one).
+        reference_policies: simple controllers a front is printed beside, by name, one
+            front-format expression per action over the raw state variables.
     """
 
     id: str
@@ -90,6 +92,8 @@ class Benchmark:
     input_normalizations: Mapping[str, Mapping[str, tuple[float, float]]] = dataclasses.field(
         default_factory=dict, compare=False, repr=False)
     paper_numbers: Mapping[str, float] = dataclasses.field(default_factory=dict, compare=False, repr=False)
+    reference_policies: Mapping[str, tuple[str, ...]] = dataclasses.field(default_factory=dict, compare=False,
+                                                                           repr=False)
 
     @property
     def name(self) -> str:
@@ -292,6 +296,7 @@ def _register_builtins() -> None:
         reward="known", state_names=MountainCarPhysics.state_names, physics=MountainCarPhysics,
         paper_numbers={"nn_policy_penalty": 41.0, "nn_policy_complexity": 1581, "gprl_median_penalty": 41.8,
                        "gprl_from_complexity": 5},
+        reference_policies={"bang-bang": ("if(rho_dot > 0, 1, -1)",)},  # push the way the car moves
     ))
     register_benchmark(Benchmark(
         id="gprl/CartPole-v0", aliases=("cart-pole",), kind="physics",
@@ -299,6 +304,8 @@ def _register_builtins() -> None:
         reward="known", state_names=CartPolePhysics.state_names, physics=CartPolePhysics,
         paper_numbers={"nn_policy_penalty": 27.1, "nn_policy_complexity": 2471, "gprl_median_penalty": 27.5,
                        "gprl_from_complexity": 13},
+        # The discrete LQR gain of the linearised physics (Q = diag(10, 1, 1, 1), R = 1), clipped to the bounds.
+        reference_policies={"saturated LQR": ("8.3385*theta + 2.1954*theta_dot + 0.737*rho + 1.2783*rho_dot",)},
     ))
     # The paper reports the IB's return as the mean reward per step over T = 100 (γ = 1).
     register_benchmark(Benchmark(

@@ -60,8 +60,9 @@ def test_run_writes_the_run_directory_and_resumes(tmp_path, capsys):
     assert main(arguments) == 0
     summary = capsys.readouterr().out
     assert "Pareto front" in summary and "real_return" in summary
+    assert "saturated LQR" not in summary and "bang-bang: " in summary and "GPRL median 41.8 from complexity 5" in summary
     for name in ("config.json", "data.parquet", "model", "checkpoint.json", "history.csv", "front.json", "front_real.csv",
-                 "zero_action_real.csv"):
+                 "zero_action_real.csv", "reference_real.csv"):
         assert (out / name).exists(), name
     front = gprl.load_front(out / "front.json")
     assert front.benchmark == "gprl/MountainCar-v0" and len(front) >= 1
@@ -231,3 +232,15 @@ def test_baseline_trains_the_nn_policy_in_a_run_directory(tmp_path, capsys):
     assert set(pd.read_csv(out / "sr_front_real.csv")["start_states"]) == {"initial", "data"}
     assert main(["baseline", "nn-policy", str(tmp_path)]) == 2
     assert "is not a gprl run directory: it lacks config.json, data.parquet, model" in capsys.readouterr().err
+
+
+def test_cart_pole_references_include_the_saturated_lqr_and_the_floor_of_failed_data_starts(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["run", "cart-pole", "--scale", "smoke", "--out", str(out), "--no-progress"]) == 0
+    summary = capsys.readouterr().out
+    references = pd.read_csv(out / "reference_real.csv").set_index(["policy", "start_states"])["real_return"]
+    floor = references[("floor (no policy does better)", "data")]
+    for name in ("zero action", "saturated LQR"):
+        assert references[(name, "data")] <= floor + 1e-9  # nothing beats the floor
+    assert references[("saturated LQR", "initial")] > references[("zero action", "initial")]  # LQR balances longer
+    assert "floor (no policy does better)" in summary and "NN policy 27.1" in summary
