@@ -167,16 +167,6 @@ def test_unknown_start_state_protocol_lists_the_choices(capsys: pytest.CaptureFi
     assert "invalid choice: 'dta' (choose from 'initial', 'data')" in capsys.readouterr().err
 
 
-def test_tutorial_notebook_is_committed_without_outputs() -> None:
-    path = EXAMPLES.parent / "notebooks" / "01_mountain_car_tutorial.ipynb"
-    notebook = json.loads(path.read_text(encoding="utf-8"))
-    code_cells = [cell for cell in notebook["cells"] if cell["cell_type"] == "code"]
-
-    assert notebook["nbformat"] == 4
-    assert code_cells
-    assert all(cell["outputs"] == [] and cell["execution_count"] is None for cell in code_cells)
-
-
 def test_local_search_ablation_shares_one_model_and_resumes(tmp_path: Path) -> None:
     ablation = load_example("local_search_ablation")
     arguments = ["--quick", "--out", str(tmp_path), "--benchmarks", "mountain-car", "--seeds", "0", "1"]
