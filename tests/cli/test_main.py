@@ -55,8 +55,8 @@ def test_fit_refuses_a_broken_file_naming_the_column(tmp_path, capsys):
 @pytest.mark.slow
 def test_run_writes_the_run_directory_and_resumes(tmp_path, capsys):
     out = tmp_path / "run"
-    arguments = ["run", "mountain-car", "--out", str(out), "--population-size", "12", "--n-generations", "2",
-                 "--n-start-states", "20", "--no-progress"]
+    arguments = ["run", "mountain-car", "--scale", "smoke", "--out", str(out), "--population-size", "12",
+                 "--n-generations", "2", "--n-start-states", "20", "--n-eval-start-states", "100", "--no-progress"]
     assert main(arguments) == 0
     summary = capsys.readouterr().out
     assert "Pareto front" in summary and "real_return" in summary
@@ -76,8 +76,8 @@ def test_run_writes_the_run_directory_and_resumes(tmp_path, capsys):
 @pytest.mark.slow
 def test_evaluate_scores_a_front_file(tmp_path, capsys):
     out = tmp_path / "run"
-    main(["run", "mountain-car", "--out", str(out), "--population-size", "12", "--n-generations", "1",
-          "--n-start-states", "20", "--no-progress"])
+    main(["run", "mountain-car", "--scale", "smoke", "--out", str(out), "--population-size", "12", "--n-generations",
+          "1", "--n-start-states", "20", "--no-progress"])
     capsys.readouterr()
     assert main(["evaluate", str(out / "front.json"), "--n-start-states", "50", "--out", str(tmp_path / "s.csv")]) == 0
     assert "success_rate" in capsys.readouterr().out
@@ -92,7 +92,8 @@ def test_a_run_killed_mid_search_resumes_to_the_uninterrupted_front(tmp_path):
     import sys
     import time
 
-    options = ["--population-size", "16", "--n-generations", "8", "--n-start-states", "20", "--no-progress"]
+    options = ["--scale", "smoke", "--population-size", "16", "--n-generations", "8", "--n-start-states", "20",
+               "--no-progress"]
     command = [sys.executable, "-m", "gprl.cli.main", "run", "mountain-car", *options]
     environment = {**os.environ, "OMP_NUM_THREADS": "1"}
     subprocess.run([*command, "--out", str(tmp_path / "whole")], check=True, env=environment, capture_output=True)
@@ -207,8 +208,8 @@ def test_bench_quick_prints_one_json_record_per_measurement(capsys):
 
 def test_baseline_trains_the_nn_policy_in_a_run_directory(tmp_path, capsys):
     out = tmp_path / "run"
-    assert main(["run", "mountain-car", "--out", str(out), "--population-size", "12", "--n-generations", "1",
-                 "--n-start-states", "20", "--n-eval-start-states", "30", "--no-progress"]) == 0
+    assert main(["run", "mountain-car", "--scale", "smoke", "--out", str(out), "--population-size", "12",
+                 "--n-generations", "1", "--n-start-states", "20", "--n-eval-start-states", "30", "--no-progress"]) == 0
     capsys.readouterr()
     assert main(["baseline", "nn-policy", str(out), "--generations", "3", "--population-size", "6",
                  "--no-progress"]) == 0
