@@ -45,6 +45,7 @@ def evaluate(
     env_kwargs: dict[str, Any] | None = None,
     progress: bool | None = None,
     workers: int | None = None,
+    quality: float | None = None,
 ) -> pd.DataFrame:
     """Score every policy of ``front`` (or a single ``Policy``) on the real task ``env``.
 
@@ -63,6 +64,10 @@ def evaluate(
         env_kwargs: constructor arguments of the physics or env (default: the data's).
         progress: show a progress bar over the entries; None: when a person watches (a
             terminal or a notebook).
+        quality: also report, as ``real_return_quality``, the return under the paper's other
+            reading of the discount, γ = quality^{1/(T−1)} (q = 0.05 gives 0.98506 for MC and
+            0.97019 for CPB against the stated 0.985 and 0.97), from the same rollouts;
+            benchmarks with pure physics only.
         workers: processes for the Industrial Benchmark, whose package steps one instance at
             a time (None: one per core for large fronts; the results are the same whatever
             the count).
@@ -83,9 +88,10 @@ def evaluate(
     benchmark = get_benchmark(env)
     rng = np.random.default_rng(seed)
     kwargs = dict(env_kwargs if env_kwargs is not None else (getattr(transitions, "env_kwargs", None) or {}))
+    quality = quality if benchmark.kind == "physics" else None
     scores = _score(benchmark, entries, start_states, transitions, n_start_states, rng, horizon, gamma, kwargs, progress,
-                    workers)
-    return pd.DataFrame(
+                    workers, quality)
+    table = pd.DataFrame(
         {
             "complexity": [entry.complexity for entry in entries],
             "model_return": [entry.model_return for entry in entries],
@@ -94,6 +100,9 @@ def evaluate(
             "expression": [str(entry.policy) for entry in entries],
         }
     )
+    if quality is not None:
+        table.insert(3, "real_return_quality", [score[2] for score in scores])
+    return table
 
 
 def _score(
@@ -108,7 +117,8 @@ def _score(
     kwargs: dict[str, Any],
     progress: bool | None,
     workers: int | None = None,
-) -> list[tuple[float, float]]:
+    quality: float | None = None,
+) -> list[tuple[float, ...]]:
     if benchmark.kind == "industrial":
         return _evaluate_industrial_benchmark(entries, n, rng, horizon or benchmark.checked_horizon(), kwargs, progress,
                                               workers)
@@ -124,28 +134,36 @@ def _score(
     # The search's sampler, so "data" means distinct data states here as on the model.
     starts = sample_start_states(protocol, n=n, rng=rng, physics=physics, transitions=transitions, history=0)
     scores = []
+    steps = horizon or physics.horizon
+    second = None if quality is None else float(quality ** (1.0 / (steps - 1))) if steps > 1 else 1.0
     for entry in _progress(entries, progress, benchmark.name):
-        returns, absorbed = rollout_returns(physics, entry.policy, starts, horizon or physics.horizon,
-                                            gamma if gamma is not None else physics.gamma)
-        scores.append((float(returns.mean()), benchmark.success_rate(float(absorbed.mean()))))
+        result = rollout_returns(physics, entry.policy, starts, steps, gamma if gamma is not None else physics.gamma,
+                                 second_gamma=second)
+        score = (float(result[0].mean()), benchmark.success_rate(float(result[1].mean())))
+        scores.append(score if second is None else (*score, float(result[2].mean())))
     return scores
 
 
 def rollout_returns(
-    physics: Any, policy: Any, starts: np.ndarray, horizon: int, gamma: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Discounted return and whether an absorbing state was reached, per start state."""
+    physics: Any, policy: Any, starts: np.ndarray, horizon: int, gamma: float, *, second_gamma: float | None = None
+) -> tuple[np.ndarray, ...]:
+    """Discounted return and whether an absorbing state was reached, per start state; with
+    ``second_gamma`` also the return under that discount, from the same rollout."""
     states = np.array(starts, dtype=np.float64)
     returns = np.zeros(len(states))
+    second = np.zeros(len(states))
     absorbed = np.asarray(physics.terminal(states), dtype=bool)
-    discount = 1.0
+    discount, second_discount = 1.0, 1.0
     for _ in range(horizon):
         actions = policy(states)
         states, rewards, terminals = physics.step(states, np.asarray(actions, dtype=np.float64).reshape(len(states), -1))
         returns += discount * rewards
         absorbed |= np.asarray(terminals, dtype=bool)
         discount *= gamma
-    return returns, absorbed
+        if second_gamma is not None:
+            second += second_discount * rewards
+            second_discount *= second_gamma
+    return (returns, absorbed) if second_gamma is None else (returns, absorbed, second)
 
 
 def _evaluate_gymnasium(

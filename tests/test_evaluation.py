@@ -102,3 +102,13 @@ def test_industrial_benchmark_policies_in_worker_processes_score_as_in_one_proce
     assert len({float(values.mean()) for values in sequential}) == 3  # the policies do differ
     with pytest.raises(ValueError, match="workers must be a positive int"):
         rollout_industrial_benchmark_many(policies, starts, horizon=8, workers=0)
+
+
+def test_the_papers_other_discount_reading_comes_from_the_same_rollouts():
+    policy = gprl.Policy.from_strings("rho_dot", ("rho", "rho_dot"), action_low=-1.0, action_high=1.0)
+    both = gprl.evaluate(policy, "mountain-car", n_start_states=50, seed=3, quality=0.05)
+    formula = gprl.evaluate(policy, "mountain-car", n_start_states=50, seed=3, gamma=0.05 ** (1 / 199))
+    stated = gprl.evaluate(policy, "mountain-car", n_start_states=50, seed=3)
+    assert both["real_return_quality"][0] == pytest.approx(formula["real_return"][0], rel=1e-12)
+    assert both["real_return"][0] == stated["real_return"][0]
+    assert "real_return_quality" not in stated.columns

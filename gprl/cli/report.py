@@ -99,8 +99,13 @@ def _front(run: Path) -> pd.DataFrame:
     table = real.pivot_table(index=["complexity", "model_return", "expression"], columns="start_states",
                              values="real_return", aggfunc="first").reset_index()
     table = table.rename(columns={protocol: f"real_penalty_{protocol}" for protocol in real["start_states"].unique()})
+    if "real_return_quality" in real.columns:  # the same rollouts under γ = q^{1/(T-1)}
+        quality = real.pivot_table(index=["complexity", "model_return", "expression"], columns="start_states",
+                                   values="real_return_quality", aggfunc="first").reset_index()
+        quality = quality.rename(columns={protocol: f"quality_penalty_{protocol}" for protocol in real["start_states"].unique()})
+        table = table.merge(quality, on=["complexity", "model_return", "expression"])
     for column in table.columns:
-        if column.startswith("real_penalty_"):
+        if column.startswith(("real_penalty_", "quality_penalty_")):
             table[column] = -table[column]
     return table.assign(model_penalty=-table["model_return"])
 
@@ -239,6 +244,9 @@ def _numbers(benchmark: Any, fronts: pd.DataFrame, model: pd.DataFrame, real: pd
         gprl = group[group["method"] == "GPRL"]
         sr = group[group["method"] == "SR"]
         rows.append(f"| real penalty, {protocol} starts: GPRL median (best level) | {gprl['median'].min():.4g} | — |")
+        if f"quality_penalty_{protocol}" in fronts.columns:
+            other = squashed(fronts, f"quality_penalty_{protocol}")
+            rows.append(f"| the same with γ = 0.05^(1/(T−1)), the paper's other reading | {other['median'].min():.4g} | — |")
         if len(sr):
             rows.append(f"| real penalty, {protocol} starts: SR (best entry) | {sr['median'].min():.4g} | — |")
         if protocol in _nn_real(nn):

@@ -11,7 +11,9 @@ loses nothing and ``--resume`` continues the search from its last checkpoint::
     front_history.csv  best fitness per complexity per generation
     front.json         the Pareto front (gprl-front/1, docs/front-format.md)
     front_real.csv     the front's returns on the real task from fresh start states, for
-                       every start-state protocol the benchmark reports (its registry entry)
+                       every start-state protocol the benchmark reports (its registry entry);
+                       ``real_return_quality``: the same rollouts under the paper's other γ
+                       reading, q^{1/(T−1)} with q = 0.05 (pure-physics benchmarks)
     zero_action_real.csv  the same for the policy that always acts 0: the bar an equation
                        must clear to be worth deploying
     reference_real.csv the zero action, the benchmark's simple controllers and, where start
@@ -45,6 +47,7 @@ from gprl.settings import ExperimentSettings
 logger = logging.getLogger(__name__)
 
 EVALUATION_SEED_OFFSET = 1_000_003  # evaluation start states are never the search's
+PAPER_QUALITY = 0.05  # the paper's q: real returns are also reported under γ = q^{1/(T−1)}
 
 
 @dataclass(frozen=True)
@@ -141,7 +144,8 @@ def reference_scores(front: ParetoFront, benchmark: Any, settings: ExperimentSet
             if floor is not None:
                 table.loc[len(table)] = {"real_return": floor, "success_rate": float("nan"), "start_states": protocol,
                                          "policy": "floor (no policy does better)"}
-    return table[["policy", "start_states", "real_return", "success_rate"]]
+    return table[[column for column in ("policy", "start_states", "real_return", "real_return_quality", "success_rate")
+                  if column in table.columns]]
 
 
 def real_scores(
@@ -162,6 +166,7 @@ def real_scores(
                 gamma=gamma,
                 env_kwargs=data.env_kwargs if benchmark.kind == "physics" else None,
                 progress=progress,
+                quality=PAPER_QUALITY,
             ).assign(start_states=protocol)
             for protocol in benchmark.evaluation_protocols
         ],
