@@ -37,15 +37,45 @@ POLICY_LEVELS = {0: (1, 15), 30: (21, 29)}  # by history: MC/CPB Figs. 6-7, IB F
 
 def write_report(out: Path, slugs: Sequence[str]) -> Path:
     """Rebuild every benchmark's tables and figures and ``out/REPORT.md``; returns its path."""
-    sections = [benchmark_section(out / slug) for slug in slugs if (out / slug / "shared").is_dir()]
+    directories = [out / slug for slug in slugs if (out / slug / "shared").is_dir()]
+    sections = [benchmark_section(directory) for directory in directories]
     text = "\n".join([
         "# Reproducing Hein, Udluft & Runkler (2018) with gprl", "",
         "Made by `gprl reproduce`; rebuilt from the run directories each time it runs. Penalties are "
         "−return (lower is better); the Industrial Benchmark's are mean costs per step. Real-plant "
         "numbers come from held-out start states (a seed the searches never used).", "",
+        *_method_tables(directories),
         *sections,
     ])
     return write_text_atomically(out / "REPORT.md", text)
+
+
+def _method_tables(directories: Sequence[Path]) -> list[str]:
+    """Tables 1 and 2 of the paper as this reproduction ran them: complexity weights from a
+    front file, GP settings from the search's parameters."""
+    from gprl.front import load_front
+    from gprl.search.estimator import GPRL
+
+    fronts = [path for directory in directories for path in sorted(directory.glob("run-seed*/front.json"))[:1]]
+    lines = []
+    if fronts:
+        weights = load_front(fronts[0]).complexity_weights
+        lines += ["Table 1 (complexity weights, as the fronts record them):", "",
+                  "| node | weight |", "|---|---|", *[f"| `{key}` | {value:g} |" for key, value in weights.items()], ""]
+    from gprl.gp.primitive_set import default_primitive_set
+
+    search = GPRL()
+    low, high = default_primitive_set(("x",)).constant_range
+    rates = ", ".join(f"{name.removesuffix('_rate')} {value:g}" for name, value in search.rates().items())
+    lines += ["Table 2 (GP settings; population, generations and training states per benchmark below):", "",
+              "| setting | value |", "|---|---|",
+              "| initialisation | grow |", f"| selection | tournament (size {search.tournament_size}) |",
+              f"| terminals | state variables, constants from U[{low:g}, {high:g}], true, false |",
+              "| functions | + − × ÷ (protected) and or if > < tanh abs |",
+              f"| maximal nodes, depth, complexity | {search.max_nodes}, {search.max_depth}, {search.max_complexity:g} |",
+              f"| ratios of a new generation | {rates} |",
+              f"| local search | {search.local_search} (the paper's: the best of the generation / per complexity) |", ""]
+    return lines
 
 
 def benchmark_section(directory: Path) -> str:

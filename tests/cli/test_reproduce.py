@@ -21,6 +21,7 @@ def test_reproduce_runs_everything_and_a_killed_run_resumes_to_the_same_results(
         if name.endswith(".png"):
             assert f"mountain-car/{name}" in report
     assert "| NN policy, complexity of its equation | 1681 | 1581 |" in report
+    assert "| `/` | 2 |" in report and "| selection | tournament (size 3) |" in report  # Tables 1 and 2
     # every run and both baselines used the one shared model
     shared = (directory / "shared" / "model" / "weights.pt").read_bytes()
     for run in ("run-seed0", "run-seed1", "baselines"):
