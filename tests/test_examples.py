@@ -200,3 +200,12 @@ def test_industrial_benchmark_experiment_shares_one_model_and_lists_the_figure_p
     summary = pd.read_csv(tmp_path / "summary.csv")
     assert (summary["median_model_cost"] > 0).all() and summary["complexity"].is_monotonic_increasing
     assert (tmp_path / "policies_21_29.md").read_text().startswith("# IB policies of complexity 21-29")
+
+
+def test_reproduce_paper_example_writes_the_report(tmp_path: Path) -> None:
+    example = load_example("reproduce_paper")
+    with contextlib.redirect_stdout(io.StringIO()):
+        report = example.main(["--quick", "--out", str(tmp_path)])
+    text = report.read_text()
+    assert "## gprl/MountainCar-v0" in text and "2 finished GPRL runs" in text
+    assert (tmp_path / "mountain-car" / "fig_real_fronts.png").is_file()
