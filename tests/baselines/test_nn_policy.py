@@ -153,3 +153,11 @@ def test_imitation_data_are_the_policys_own_live_states_and_actions(mountain_car
     np.testing.assert_allclose(actions, policy(observations), atol=1e-6)
     assert not physics.terminal(observations).any()
     assert len(np.unique(observations, axis=0)) == 300  # drawn without replacement from distinct visited states
+
+
+def test_a_registered_baseline_must_be_a_class_with_fit():
+    from gprl.baselines import _baseline_problem
+
+    assert _baseline_problem(NeuralPolicyBaseline) is None
+    assert "expected a class with a fit method, got int 42" in _baseline_problem(42)
+    assert "expected a class with a fit method" in _baseline_problem(NeuralPolicyBaseline())  # an instance
