@@ -33,11 +33,46 @@ from gprl.envs.registry import get_benchmark
 from gprl.settings import ExperimentSettings, sr_settings
 
 POLICY_LEVELS = {0: (1, 15), 30: (21, 29)}  # by history: MC/CPB Figs. 6-7, IB Fig. 8
+PAPER_ORDER = ("mountain-car", "cart-pole", "industrial-benchmark")
+
+DIFFERENCES = """## Where this reproduction differs from the paper, and why
+
+* **Scale.** Each section states its scale. `quick` runs are minutes; only `paper` has Table 2's
+  populations, generations and start states, and the paper ran ten searches per benchmark.
+* **Data and world models are ours.** They follow the paper's protocols (docs/benchmarks.md):
+  10,000 random-action transitions for MC and CPB, 100,000 for the IB, per-variable delta MLPs,
+  and a recurrent model for the IB. Returns on *our* model are not the paper's model returns.
+  Compare shapes and orderings, not third digits.
+* **CPB's data start states.** 86 % of our CPB data rows have already failed; the paper's
+  generator is a random walk we reconstructed. Failed starts keep their penalty whatever the
+  policy does. Every CPB run prints the resulting floor ("floor (no policy does better)"):
+  27.37 at γ = 0.97, above the paper's 27.1 for its NN. So the paper's own data cannot have
+  had that many failed states. Its initial-state numbers (`initial` starts) are the cleaner
+  comparison.
+* **The discount.** The paper states γ = 0.985 (MC) and 0.97 (CPB), and also γ = q^{1/(T−1)} with
+  q = 0.05 (0.98506 and 0.97019). Searches use the stated values. Real returns are also recorded
+  under the formula's (`real_return_quality` in `front_real.csv`).
+* **The NN policy's training.** The paper does not say how it trained its nets. Ours are
+  trained by CMA-ES on the runs' own fitness; MC and CPB rewards are step functions of the
+  weights. The output layer is linear, scaled to the action range and clipped, our reading.
+  The iteration counts are in each `nn_policy.json`.
+* **The NN policy's complexity.** It is the complexity of the equivalent equation, counted with
+  the paper's weights: 1,681 / 2,481 / 43,683 against the paper's 1,581 / 2,471 / 43,617. No one
+  counting rule reproduces all three of the paper's numbers.
+* **Symbolic regression.** The regression error is RMSE (the paper does not say). It uses 10
+  mutation copies per terminal mutation: the GA listing's N·r_a at Table 2's SR population of
+  10,000 would be 10⁶ regressions per generation. Only one SR run per benchmark is made;
+  the paper made ten.
+"""
 
 
-def write_report(out: Path, slugs: Sequence[str]) -> Path:
-    """Rebuild every benchmark's tables and figures and ``out/REPORT.md``; returns its path."""
-    directories = [out / slug for slug in slugs if (out / slug / "shared").is_dir()]
+def write_report(out: Path, slugs: Sequence[str] = ()) -> Path:
+    """Rebuild the tables and figures of ``slugs`` and of every other benchmark directory in
+    ``out`` (one with a ``shared`` model), and ``out/REPORT.md``; returns its path."""
+    found = sorted(path.parent.name for path in out.glob("*/shared") if path.is_dir())
+    order = {slug: index for index, slug in enumerate(PAPER_ORDER)}
+    names = sorted(dict.fromkeys([*slugs, *found]), key=lambda slug: (order.get(slug, len(order)), slug))
+    directories = [out / slug for slug in names if (out / slug / "shared").is_dir()]
     sections = [benchmark_section(directory) for directory in directories]
     text = "\n".join([
         "# Reproducing Hein, Udluft & Runkler (2018) with gprl", "",
@@ -46,6 +81,7 @@ def write_report(out: Path, slugs: Sequence[str]) -> Path:
         "numbers come from held-out start states (a seed the searches never used).", "",
         *_method_tables(directories),
         *sections,
+        DIFFERENCES,
     ])
     return write_text_atomically(out / "REPORT.md", text)
 

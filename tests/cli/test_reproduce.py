@@ -41,4 +41,9 @@ def test_reproduce_runs_everything_and_a_killed_run_resumes_to_the_same_results(
     assert "NN policy baseline" not in capsys.readouterr().out  # finished baselines are not trained again
     assert json.loads((directory / "timing.json").read_text())["smoke"] > 0
 
+    assert "## Where this reproduction differs from the paper" in report
+    # a later reproduction of another benchmark keeps this one in the report
+    from gprl.cli.report import write_report
+
+    assert "## gprl/MountainCar-v0" in write_report(out, ["cart-pole"]).read_text()
     assert main(["reproduce", "no-such-benchmark", "--out", str(out)]) == 2
