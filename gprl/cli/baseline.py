@@ -43,7 +43,7 @@ FORMAT = "gprl-nn-policy/1"
 
 @dataclass(frozen=True)
 class BaselineResult:
-    """What :func:`run_nn_baseline` wrote, and the numbers a summary needs."""
+    """What :func:`run_nn_baseline` or :func:`run_sr_baseline` wrote, and the numbers a summary needs."""
 
     path: Path
     record: dict[str, Any]
@@ -58,10 +58,9 @@ class BaselineResult:
                     f"{record['population_size']}, {record['n_generations']} generations, {record['n_samples']} samples)\n"
                     f"{rows}\n  best real return: {best}")
         paper = record["paper"]
-        sign = -1.0  # model fitness is a return; the paper reports penalties
-        lines = [
+        lines = [  # model fitness is a return; the paper reports penalties (-return)
             f"NN policy baseline -> {self.path} ({record['seconds']:.0f} s, {record['iterations']} CMA-ES iterations)",
-            f"  model return {record['model_return']:.4g} (penalty {sign * record['model_return']:.4g}; "
+            f"  model return {record['model_return']:.4g} (penalty {-record['model_return']:.4g}; "
             f"paper: {paper.get('nn_policy_penalty', 'n/a')})",
             f"  complexity of the equivalent equation {record['complexity']:g} (paper: {paper.get('nn_policy_complexity', 'n/a')})",
         ]
