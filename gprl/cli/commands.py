@@ -178,7 +178,8 @@ def reproduce(arguments: argparse.Namespace) -> int:
     from gprl.cli.reproduce import reproduce as run_experiments
 
     report = run_experiments(arguments.benchmarks or DEFAULT_BENCHMARKS, scale=arguments.scale, n_runs=arguments.runs,
-                             workers=arguments.workers, out=arguments.out, progress=_progress(arguments))
+                             workers=arguments.workers, out=arguments.out, vary_model=arguments.vary_model,
+                             progress=_progress(arguments))
     print(f"report: {report}")
     return 0
 

@@ -158,6 +158,8 @@ def _add_reproduce(commands: argparse._SubParsersAction, handlers: object) -> No
                            help=f"local processes for the runs, each with its share of the cores (default: {_default(function, 'workers')})")
     reproduce.add_argument("--out", type=Path, default=Path(_default(function, "out")),
                            help=f"results directory; rerun the same command to resume (default: {_default(function, 'out')})")
+    reproduce.add_argument("--vary-model", action="store_true",
+                           help="also --runs runs that each collect their own data and fit their own model, reported separately")
     _add_progress(reproduce)
     reproduce.set_defaults(handler=handlers.reproduce)
 

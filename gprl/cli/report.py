@@ -141,7 +141,26 @@ def benchmark_section(directory: Path) -> str:
     lines += ["| figure | file |", "|---|---|"] + [f"| {title} | ![{title}]({directory.name}/{name}) |"
                                                   for title, name in figures if name] + [""]
     lines += _numbers(benchmark, fronts, model, real, nn, zero, settings, directory)
+    lines += _own_model_lines(directory, real)
     return "\n".join(lines)
+
+
+def _own_model_lines(directory: Path, shared_real: pd.DataFrame) -> list[str]:
+    """Runs that each fitted their own model (``--vary-model``), beside the shared-model runs."""
+    runs = sorted(path for path in directory.glob("own-model-seed*") if (path / "front_real.csv").is_file())
+    if not runs:
+        return []
+    fronts = pd.concat([_front(run).assign(seed=int(run.name.removeprefix("own-model-seed"))) for run in runs],
+                       ignore_index=True)
+    rows = [f"Varying the model too ({len(runs)} runs, each on its own data and model, seed = run seed):", "",
+            "| start states | GPRL squashed median, best level: own models | shared model |", "|---|---|---|"]
+    for protocol in _protocols(fronts):
+        own = squashed(fronts, f"real_penalty_{protocol}")
+        shared = shared_real[(shared_real["start_states"] == protocol) & (shared_real["method"] == "GPRL")]
+        rows.append(f"| {protocol} | {own['median'].min():.4g} | {shared['median'].min():.4g} |")
+    own_model = squashed(fronts, "model_penalty")
+    own_model.to_csv(directory / "own_model_fronts.csv", index=False)
+    return [*rows, ""]
 
 
 def squashed(fronts: pd.DataFrame, column: str) -> pd.DataFrame:

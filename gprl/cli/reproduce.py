@@ -36,8 +36,14 @@ THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS", "
 
 
 def reproduce(benchmarks: Sequence[str] = DEFAULT_BENCHMARKS, *, scale: str = "quick", n_runs: int = 10,
-              workers: int = 1, out: str | Path = "results", progress: bool | None = None) -> Path:
-    """Run (or resume) every experiment of ``benchmarks`` into ``out``; returns ``out/REPORT.md``."""
+              workers: int = 1, out: str | Path = "results", vary_model: bool = False,
+              progress: bool | None = None) -> Path:
+    """Run (or resume) every experiment of ``benchmarks`` into ``out``; returns ``out/REPORT.md``.
+
+    ``vary_model`` adds ``n_runs`` runs that each collect their own data and fit their own
+    model with the run's seed (``own-model-seed<s>``), reported separately: how much of the
+    spread between runs is the model's rather than the search's.
+    """
     from gprl.cli.report import write_report
     from gprl.envs.registry import get_benchmark
     from gprl.settings import SCALES
@@ -59,6 +65,9 @@ def reproduce(benchmarks: Sequence[str] = DEFAULT_BENCHMARKS, *, scale: str = "q
         logger.info("%s: %d of %d runs to do", benchmark.id, len(todo), n_runs)
         jobs = [(settings.replace(seed=seed).to_dict(), str(directory / f"run-seed{seed}"), str(shared))
                 for seed in todo]
+        if vary_model:
+            jobs += [(settings.replace(seed=seed).to_dict(), str(directory / f"own-model-seed{seed}"), None)
+                     for seed in seeds if not _finished(directory / f"own-model-seed{seed}")]
         _map(_run_one, jobs, workers)
         run_baselines(settings, directory / "baselines", shared, progress=progress)
         _add_seconds(directory / "timing.json", scale, time.perf_counter() - started)
@@ -113,16 +122,17 @@ def _finished(directory: Path) -> bool:
     return (directory / "front_real.csv").is_file() and (directory / "history.csv").is_file()
 
 
-def _run_one(job: tuple[dict[str, Any], str, str]) -> str:
-    """One GPRL run on the shared data and model (resumed where a checkpoint exists)."""
+def _run_one(job: tuple[dict[str, Any], str, str | None]) -> str:
+    """One GPRL run on the shared data and model, or on its own (``shared`` None), resumed
+    where a checkpoint exists."""
     from gprl.cli.run import run_pipeline
     from gprl.settings import ExperimentSettings
 
     values, directory, shared = job
-    directory_path, shared_path = Path(directory), Path(shared)
-    run_pipeline(ExperimentSettings.from_dict(values), directory_path, data_path=shared_path / "data.parquet",
-                 model_path=shared_path / "model", resume=(directory_path / "checkpoint.json").is_file(),
-                 progress=False)
+    directory_path = Path(directory)
+    sources = {} if shared is None else {"data_path": Path(shared) / "data.parquet", "model_path": Path(shared) / "model"}
+    run_pipeline(ExperimentSettings.from_dict(values), directory_path, **sources,
+                 resume=(directory_path / "checkpoint.json").is_file(), progress=False)
     return directory
 
 

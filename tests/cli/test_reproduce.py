@@ -12,7 +12,7 @@ from gprl.cli.main import main
 def test_reproduce_runs_everything_and_a_killed_run_resumes_to_the_same_results(tmp_path, capsys):
     out = tmp_path / "results"
     arguments = ["reproduce", "mountain-car", "--scale", "smoke", "--runs", "2", "--out", str(out), "--no-progress"]
-    assert main([*arguments, "--workers", "2"]) == 0
+    assert main([*arguments, "--workers", "2", "--vary-model"]) == 0
     directory = out / "mountain-car"
     report = (out / "REPORT.md").read_text()
     for name in ("fig_model_fronts.png", "fig_sr_regression.png", "fig_real_fronts.png", "policies.md",
@@ -26,6 +26,9 @@ def test_reproduce_runs_everything_and_a_killed_run_resumes_to_the_same_results(
     shared = (directory / "shared" / "model" / "weights.pt").read_bytes()
     for run in ("run-seed0", "run-seed1", "baselines"):
         assert (directory / run / "model" / "weights.pt").read_bytes() == shared
+    assert "Varying the model too (2 runs" in report  # reported separately ...
+    own = (directory / "own-model-seed1" / "model" / "weights.pt").read_bytes()
+    assert own != shared  # ... on their own models
     front = (directory / "run-seed1" / "front.json").read_text()
     real = pd.read_csv(directory / "real_fronts.csv")
 
