@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from gprl.data.start_states import sample_start_states
+from gprl.search.fitness import task_layer
 
 logger = logging.getLogger(__name__)
 
@@ -65,8 +66,8 @@ def _trajectories(model: Any, policy: Any, starts: np.ndarray, horizon: int, his
     if rollout_states is not None:
         states = rollout_states(states)
     live = np.ones(len(starts), dtype=bool)
-    task = getattr(model, "physics_", None) or getattr(model, "physics", None)
-    if history == 0 and task is not None and callable(getattr(task, "terminal", None)):
+    task = task_layer(model)
+    if history == 0 and task is not None:
         live &= ~np.asarray(task.terminal(starts), dtype=bool).reshape(-1)
     with torch.no_grad():
         for _ in range(horizon):

@@ -164,7 +164,7 @@ class ModelReturn:
             primitive_set, names, state_names=self.state_names, history=self.history,
             normalization=normalization, dtype=dtype, device=self.device,
         )
-        task = _task_layer(model)
+        task = task_layer(model)
         self.max_reward = getattr(task, "max_reward", None) if task is not None else None
         self._rollouts = PopulationRollout(
             model, self.live_start_states, inputs, horizon=horizon, gamma=self.gamma,
@@ -192,7 +192,7 @@ class ModelReturn:
 
     def _split_absorbed_starts(self, enabled: bool) -> None:
         """Set ``live_start_states`` and the constant return of the absorbed ones."""
-        task = _task_layer(self.model) if enabled and self.history == 0 else None
+        task = task_layer(self.model) if enabled and self.history == 0 else None
         absorbed = np.zeros(len(self.start_states), dtype=bool)
         self._absorbed_return = 0.0  # summed over the absorbed start states
         if task is not None:
@@ -330,7 +330,7 @@ class ModelReturn:
         return mean / self.horizon if self.per_step else mean
 
 
-def _task_layer(model: Any) -> Any:
+def task_layer(model: Any) -> Any:
     """The model's reward/terminal functions of a state, if it exposes them."""
     for attribute in ("physics_", "physics"):
         task = getattr(model, attribute, None)
