@@ -184,6 +184,35 @@ def reproduce(arguments: argparse.Namespace) -> int:
     return 0
 
 
+def export(arguments: argparse.Namespace) -> int:
+    """``gprl export FRONT --entry C --to python|c|st``: one front entry as code for its controller."""
+    from gprl.export import export_policy
+
+    front = gprl.load_front(arguments.front)
+    entry = front.best() if arguments.entry is None else _entry(front, arguments.entry, arguments.front)
+    header = (f"Exported by gprl {gprl.__version__} from {arguments.front.name}: complexity {entry.complexity:g}, "
+              f"model return {entry.model_return:.6g}" + (f", {front.benchmark}" if front.benchmark else "") + ".")
+    source = export_policy(entry.policy, arguments.to, name=arguments.name, header=header)
+    if arguments.out is None:
+        print(source, end="")
+        return 0
+    if arguments.out.resolve() == arguments.front.resolve():
+        raise ValueError(f"--out {arguments.out} is the front itself; choose another file.")
+    from gprl.atomic import write_text_atomically
+
+    path = write_text_atomically(arguments.out, source)
+    print(f"complexity {entry.complexity:g} ({entry.display_expression()}) as {arguments.to} -> {path}")
+    return 0
+
+
+def _entry(front: gprl.ParetoFront, complexity: float, path: Path) -> gprl.FrontEntry:
+    try:
+        return front[complexity]
+    except KeyError:
+        raise LookupError(f"{path} has no entry of complexity {complexity:g}; its complexities are "
+                          f"{', '.join(f'{c:g}' for c in front.complexities)}.") from None
+
+
 def _progress(arguments: argparse.Namespace) -> bool | None:
     """``--no-progress`` silences the bars; otherwise they show when a person watches."""
     return False if arguments.no_progress else None

@@ -1,4 +1,4 @@
-"""The ``gprl`` command line: ``collect``, ``fit``, ``run``, ``evaluate``, ``bench``, ``baseline``, ``reproduce``.
+"""The ``gprl`` command line: ``collect``, ``fit``, ``run``, ``evaluate``, ``bench``, ``baseline``, ``reproduce``, ``export``.
 
 Every sub-command is a thin layer over the public Python API (handlers in
 :mod:`gprl.cli.commands`); it parses arguments, calls the library and prints a readable
@@ -59,6 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_bench(commands, handlers)
     _add_baseline(commands, handlers)
     _add_reproduce(commands, handlers)
+    _add_export(commands, handlers)
     return parser
 
 
@@ -162,6 +163,18 @@ def _add_reproduce(commands: argparse._SubParsersAction, handlers: object) -> No
                            help="also --runs runs that each collect their own data and fit their own model, reported separately")
     _add_progress(reproduce)
     reproduce.set_defaults(handler=handlers.reproduce)
+
+
+def _add_export(commands: argparse._SubParsersAction, handlers: object) -> None:
+    export = commands.add_parser("export", help="a front entry as code: Python (numpy), C99 or IEC 61131-3 Structured Text")
+    export.add_argument("front", type=Path, help="a front.json (gprl-front/1)")
+    export.add_argument("--entry", type=float, default=None, metavar="COMPLEXITY",
+                        help="the entry's complexity (default: the entry with the best model return)")
+    export.add_argument("--to", choices=("python", "c", "st"), required=True, help="the target language")
+    export.add_argument("--name", default=None,
+                        help="the function's name (default: policy, gprl_policy, GPRL_POLICY)")
+    export.add_argument("-o", "--out", type=Path, default=None, help="write the code to this file (default: print it)")
+    export.set_defaults(handler=handlers.export)
 
 
 def _add_baseline(commands: argparse._SubParsersAction, handlers: object) -> None:

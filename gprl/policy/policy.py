@@ -1,4 +1,4 @@
-"""Policy: sympy expressions as a callable on observations, with numpy/torch/LaTeX exports.
+"""Policy: sympy expressions as a callable on observations, with numpy/torch/LaTeX/code exports.
 
 The sympy expression is the canonical form of a policy (one per action dimension); what a
 policy does is fixed here once for every form: inputs are normalised as
@@ -227,6 +227,13 @@ class Policy:
         std = np.array([self.normalization.std[name] for name in base])
         return mean, std
 
+    @property
+    def input_mean_std(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per input (``variable_names`` order), the mean and std it is normalised by
+        (zeros and ones without normalisation); copies."""
+        mean, std = self._input_offsets
+        return mean.copy(), std.copy()
+
     @cached_property
     def _numpy_functions(self) -> tuple[CompiledExpression, ...]:
         columns = {name: index for index, name in enumerate(self.variable_names)}
@@ -326,6 +333,27 @@ class Policy:
             return outputs[0] if single else outputs
 
         return policy_actions
+
+    def to_python(self, name: str = "policy") -> str:
+        """Source of a standalone module defining ``name(observations)`` with numpy only; it
+        computes this policy's actions bit for bit (:mod:`gprl.export.python_code`)."""
+        from gprl.export import export_policy
+
+        return export_policy(self, "python", name=name)
+
+    def to_c(self, name: str = "gprl_policy") -> str:
+        """A C99 function ``void name(const double observation[N], double action[M])``
+        computing this policy's actions (:mod:`gprl.export.c_code`)."""
+        from gprl.export import export_policy
+
+        return export_policy(self, "c", name=name)
+
+    def to_structured_text(self, name: str = "GPRL_POLICY") -> str:
+        """An IEC 61131-3 Structured Text ``FUNCTION_BLOCK`` computing this policy's actions,
+        for PLCs (:mod:`gprl.export.structured_text`)."""
+        from gprl.export import export_policy
+
+        return export_policy(self, "st", name=name)
 
     def to_torch(self) -> torch.nn.Module:
         """A ``torch.nn.Module`` observations ``(n, n_inputs)`` -> actions ``(n, n_actions)``,
