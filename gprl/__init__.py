@@ -30,6 +30,7 @@ _EXPORTS = {
     "NotFittedError": "gprl.exceptions",
     "evaluate": "gprl.evaluation",
     "get_benchmark": "gprl.envs.registry",
+    "RayBackend": "gprl.distributed.ray_backend",  # imports Ray only when it connects
 }
 
 __all__ = [*_EXPORTS, "__version__"]

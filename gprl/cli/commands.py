@@ -88,14 +88,13 @@ def run(arguments: argparse.Namespace) -> int:
         print(json.dumps(settings.to_dict(), indent=2))
         return 0
     out = arguments.out or Path("runs") / f"{benchmark.slug}-{arguments.scale}-seed{arguments.seed}"
-    result = run_pipeline(
-        settings,
-        out,
-        data_path=arguments.data,
-        model_path=arguments.model,
-        resume=arguments.resume,
-        progress=_progress(arguments),
-    )
+    backend = _backend(arguments)
+    try:
+        result = run_pipeline(settings, out, data_path=arguments.data, model_path=arguments.model,
+                              resume=arguments.resume, progress=_progress(arguments), backend=backend)
+    finally:
+        if backend is not None:
+            backend.close()
     print(result.summary())
     return 0
 
@@ -177,9 +176,14 @@ def reproduce(arguments: argparse.Namespace) -> int:
     from gprl.cli.reproduce import DEFAULT_BENCHMARKS
     from gprl.cli.reproduce import reproduce as run_experiments
 
-    report = run_experiments(arguments.benchmarks or DEFAULT_BENCHMARKS, scale=arguments.scale, n_runs=arguments.runs,
-                             workers=arguments.workers, out=arguments.out, vary_model=arguments.vary_model,
-                             progress=_progress(arguments))
+    backend = _backend(arguments)
+    try:
+        report = run_experiments(arguments.benchmarks or DEFAULT_BENCHMARKS, scale=arguments.scale,
+                                 n_runs=arguments.runs, workers=arguments.workers, out=arguments.out,
+                                 vary_model=arguments.vary_model, progress=_progress(arguments), backend=backend)
+    finally:
+        if backend is not None:
+            backend.close()
     print(f"report: {report}")
     return 0
 
@@ -211,6 +215,13 @@ def _entry(front: gprl.ParetoFront, complexity: float, path: Path) -> gprl.Front
     except KeyError:
         raise LookupError(f"{path} has no entry of complexity {complexity:g}; its complexities are "
                           f"{', '.join(f'{c:g}' for c in front.complexities)}.") from None
+
+
+def _backend(arguments: argparse.Namespace) -> object:
+    """``--backend``/``--address`` as a backend object (None: this process)."""
+    from gprl.distributed import resolve_backend
+
+    return resolve_backend(arguments.backend, address=arguments.address)
 
 
 def _progress(arguments: argparse.Namespace) -> bool | None:

@@ -118,6 +118,7 @@ def _add_run(commands: argparse._SubParsersAction, handlers: object) -> None:
     run.add_argument("--constant-probability", type=float, default=None, help="chance that a new random leaf is a constant (default: uniform over the terminals)")
     run.add_argument("--n-eval-start-states", type=int, default=None, help="real episodes scoring each front entry")
     run.add_argument("--max-seconds", type=float, default=None, help="stop the search after this wall time")
+    _add_backend(run, "each generation's rollouts on Ray actors; the same front as local")
     _add_progress(run)
     run.set_defaults(handler=handlers.run)
 
@@ -161,6 +162,7 @@ def _add_reproduce(commands: argparse._SubParsersAction, handlers: object) -> No
                            help=f"results directory; rerun the same command to resume (default: {_default(function, 'out')})")
     reproduce.add_argument("--vary-model", action="store_true",
                            help="also --runs runs that each collect their own data and fit their own model, reported separately")
+    _add_backend(reproduce, "the runs as Ray tasks, the shared data and model in Ray's object store; replaces --workers")
     _add_progress(reproduce)
     reproduce.set_defaults(handler=handlers.reproduce)
 
@@ -194,6 +196,14 @@ def _add_baseline(commands: argparse._SubParsersAction, handlers: object) -> Non
     baseline.add_argument("--seed", type=int, default=None, help=f"seeds CMA-ES or the GP (default: {_default(function, 'seed')}); the start states are the run's")
     _add_progress(baseline)
     baseline.set_defaults(handler=handlers.baseline)
+
+
+def _add_backend(parser: argparse.ArgumentParser, what_ray_does: str) -> None:
+    parser.add_argument("--backend", choices=("local", "ray"), default="local",
+                        help=f"local: this process (default); ray: {what_ray_does}")
+    parser.add_argument("--address", default=None,
+                        help="the Ray cluster to join (auto, host:6379 or ray://host:10001; default: RAY_ADDRESS, "
+                             "else start a local instance)")
 
 
 def _default(function: str, parameter: str) -> object:

@@ -10,7 +10,8 @@ the paper's figures as PNG and ``OUT/REPORT.md``.
 Idempotent and resumable: a finished step is skipped (its result files exist), a killed run
 resumes from its checkpoint, and the report is rebuilt from whatever runs exist. Runs go
 to ``--workers`` local processes, each limited to its share of the cores -- on two cores,
-oversubscribed thread pools made 3-4 searches side by side 10-20 times slower, not 2.
+oversubscribed thread pools made 3-4 searches side by side 10-20 times slower, not 2 -- or,
+with ``--backend ray``, to Ray tasks with one core each.
 """
 
 from __future__ import annotations
@@ -37,12 +38,17 @@ THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS", "
 
 def reproduce(benchmarks: Sequence[str] = DEFAULT_BENCHMARKS, *, scale: str = "quick", n_runs: int = 10,
               workers: int = 1, out: str | Path = "results", vary_model: bool = False,
-              progress: bool | None = None) -> Path:
+              progress: bool | None = None, backend: Any = None) -> Path:
     """Run (or resume) every experiment of ``benchmarks`` into ``out``; returns ``out/REPORT.md``.
 
     ``vary_model`` adds ``n_runs`` runs that each collect their own data and fit their own
     model with the run's seed (``own-model-seed<s>``), reported separately: how much of the
     spread between runs is the model's rather than the search's.
+
+    ``backend`` (a :class:`~gprl.distributed.ray_backend.RayBackend`) runs the GPRL runs as
+    Ray tasks instead of ``workers`` local processes, the shared data set and model put in
+    Ray's object store once; each task writes its run directory under ``out``, which must
+    therefore be on a file system every node sees (on one machine it is).
     """
     from gprl.cli.report import write_report
     from gprl.envs.registry import get_benchmark
@@ -65,10 +71,12 @@ def reproduce(benchmarks: Sequence[str] = DEFAULT_BENCHMARKS, *, scale: str = "q
         logger.info("%s: %d of %d runs to do", benchmark.id, len(todo), n_runs)
         jobs = [(settings.replace(seed=seed).to_dict(), str(directory / f"run-seed{seed}"), str(shared))
                 for seed in todo]
-        if vary_model:
-            jobs += [(settings.replace(seed=seed).to_dict(), str(directory / f"own-model-seed{seed}"), None)
-                     for seed in seeds if not _finished(directory / f"own-model-seed{seed}")]
-        _map(_run_one, jobs, workers)
+        own = [(settings.replace(seed=seed).to_dict(), str(directory / f"own-model-seed{seed}"), None)
+               for seed in seeds if vary_model and not _finished(directory / f"own-model-seed{seed}")]
+        if backend is None:
+            _map(_run_one, jobs + own, workers)
+        else:
+            _map_on_backend(backend, jobs, own, shared)
         run_baselines(settings, directory / "baselines", shared, progress=progress)
         _add_seconds(directory / "timing.json", scale, time.perf_counter() - started)
     return write_report(out, [benchmark.slug for benchmark in entries])
@@ -151,6 +159,32 @@ def _map(function: Any, jobs: list[Any], workers: int) -> None:
     with ProcessPoolExecutor(workers, mp_context=context, initializer=_limit_threads, initargs=(threads,)) as pool:
         for directory in pool.map(function, jobs):
             logger.info("done: %s", directory)
+
+
+def _map_on_backend(backend: Any, jobs: list[Any], own: list[Any], shared: Path) -> None:
+    """The runs as tasks of ``backend``: those on the shared data and model get both from its
+    object store (put there once), the others collect and fit their own."""
+    from gprl.data import Transitions
+    from gprl.models import load_model
+
+    if jobs:
+        objects = {"data": Transitions.load(shared / "data.parquet"), "model": load_model(shared / "model")}
+        for directory in backend.map(_run_one_in_memory, [job[:2] for job in jobs], shared=objects):
+            logger.info("done: %s", directory)
+    if own:
+        for directory in backend.map(_run_one_in_memory, [job[:2] for job in own]):
+            logger.info("done: %s", directory)
+
+
+def _run_one_in_memory(values: dict[str, Any], directory: str, *, data: Any = None, model: Any = None) -> str:
+    """:func:`_run_one` with the shared data and model as objects (a backend task)."""
+    from gprl.cli.run import run_pipeline
+    from gprl.settings import ExperimentSettings
+
+    directory_path = Path(directory)
+    run_pipeline(ExperimentSettings.from_dict(values), directory_path, data=data, model=model,
+                 resume=(directory_path / "checkpoint.json").is_file(), progress=False)
+    return directory
 
 
 def _limit_threads(threads: int) -> None:

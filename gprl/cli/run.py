@@ -90,8 +90,17 @@ def run_pipeline(
     model_path: str | Path | None = None,
     resume: bool = False,
     progress: bool | None = None,
+    backend: Any = None,
+    data: Transitions | None = None,
+    model: Any = None,
 ) -> RunResult:
-    """Run (or resume) the whole GPRL pipeline into ``directory``."""
+    """Run (or resume) the whole GPRL pipeline into ``directory``.
+
+    ``data`` and ``model`` given as objects (e.g. from Ray's object store) are used like
+    ``data_path`` and ``model_path``: saved into the run directory, not collected or fitted.
+    ``backend`` runs the search's rollouts there (:mod:`gprl.distributed`); it does not
+    change the results and is not part of ``config.json``.
+    """
     started = time.perf_counter()
     directory = Path(directory)
     benchmark = get_benchmark(settings.benchmark)
@@ -104,12 +113,13 @@ def run_pipeline(
     directory.mkdir(parents=True, exist_ok=True)
     write_json_atomically(directory / "config.json", settings.to_dict())
 
-    data = _data(settings, directory, data_path, resume, progress)
-    model = _model(settings, directory, data, model_path, resume, progress)
+    data = _data(settings, directory, data_path, resume, progress, given=data)
+    model = _model(settings, directory, data, model_path, resume, progress, given=model)
     search = GPRL(
         **settings.search_options(),
         checkpoint_path=directory / "checkpoint.json",
         progress=progress,
+        backend=backend if backend is not None else "local",
     ).fit(model, data, resume=resume)
     search.history_.to_csv(directory / "history.csv", index=False)
     search.front_history_.to_csv(directory / "front_history.csv", index=False)
@@ -184,15 +194,17 @@ def _resume_settings(directory: Path, settings: ExperimentSettings) -> Experimen
 
 
 def _data(
-    settings: ExperimentSettings, directory: Path, data_path: str | Path | None, resume: bool, progress: bool | None
+    settings: ExperimentSettings, directory: Path, data_path: str | Path | None, resume: bool, progress: bool | None,
+    *, given: Transitions | None = None,
 ) -> Transitions:
     target = directory / "data.parquet"
     if resume and target.is_file():
         return Transitions.load(target)
-    if data_path is not None:
-        data = Transitions.load(data_path)
+    if given is not None or data_path is not None:
+        data = given if given is not None else Transitions.load(data_path)
         if data.benchmark not in (None, settings.benchmark):
-            raise ValueError(f"{data_path} holds {data.benchmark} data, but the run is for {settings.benchmark}.")
+            source = data_path if given is None else "the data given"
+            raise ValueError(f"{source} holds {data.benchmark} data, but the run is for {settings.benchmark}.")
     else:
         logger.info("collecting %s data", settings.benchmark)
         data = collect_transitions(settings.benchmark, settings.n_transitions, seed=settings.seed, progress=progress)
@@ -207,11 +219,15 @@ def _model(
     model_path: str | Path | None,
     resume: bool,
     progress: bool | None,
+    *,
+    given: Any = None,
 ) -> Any:
     target = directory / "model"
     if resume and target.is_dir():
         return load_model(target)
-    if model_path is not None:
+    if given is not None:
+        model = given
+    elif model_path is not None:
         model = load_model(model_path)
     else:
         logger.info("fitting the %s world model", settings.world_model)

@@ -65,6 +65,10 @@ class GPRL:
             180 lagged inputs, 1/5 on cart-pole (the paper states no value).
         checkpoint_path, checkpoint_every: write a checkpoint every N generations.
         callbacks: called with each ``GenerationRecord``; returning True stops the run.
+        backend: where each generation's rollouts run: ``"local"`` (this process), ``"ray"``
+            (actors on a Ray cluster, started locally or joined via ``RAY_ADDRESS``), or a
+            :class:`gprl.distributed.ray_backend.RayBackend` for its options (address,
+            workers, threads). The fitness values, and so the run, are the same on every backend.
         seed: the single source of randomness of the run.
         progress: show a progress bar over the generations; None: when a person watches (a
             terminal or a notebook). verbose: log each generation.
@@ -103,6 +107,7 @@ class GPRL:
         checkpoint_path: str | Path | None = None,
         checkpoint_every: int = 10,
         callbacks: Sequence[Callback] = (),
+        backend: Any = "local",
         seed: int | None = 0,
         progress: bool | None = None,
         verbose: bool = False,
@@ -137,6 +142,7 @@ class GPRL:
         self.checkpoint_path = checkpoint_path
         self.checkpoint_every = checkpoint_every
         self.callbacks = callbacks
+        self.backend = backend
         self.seed = seed
         self.progress = progress
         self.verbose = verbose
@@ -155,11 +161,14 @@ class GPRL:
         """
         self._validate()
         run = SearchRun(self, model, transitions, physics)
-        if resume:
-            run.restore(read_checkpoint(self._checkpoint_file()))
-        else:
-            run.initialise()
-        run.evolve()
+        try:
+            if resume:
+                run.restore(read_checkpoint(self._checkpoint_file()))
+            else:
+                run.initialise()
+            run.evolve()
+        finally:
+            run.close()
         self.pareto_front_ = run.pareto_front()
         self.hall_of_fame_ = run.hall_of_fame
         self.primitive_set_ = run.primitive_set

@@ -52,6 +52,7 @@ class FitnessStats:
     n_pruned: int = 0  # proposals stopped once they provably could not beat their target
     n_rows_stepped: int = 0  # (individual, start state) rows passed to model.step
     n_model_calls: int = 0
+    n_offloaded: int = 0  # distinct individuals rolled out by a backend's workers (gprl.distributed)
     seconds: float = 0.0
     seconds_keys: float = 0.0  # cache keys (simplification)
     seconds_compile: float = 0.0
@@ -66,6 +67,10 @@ class FitnessStats:
     def as_dict(self) -> dict[str, float]:
         """Counters as a flat dict (for logs and JSON lines)."""
         return {**asdict(self), "seconds_bookkeeping": self.seconds_bookkeeping}
+
+
+#: the counters a share of a generation adds wherever it is rolled out (times stay local)
+SHARE_COUNTERS = ("n_evaluations", "n_nonfinite", "n_pruned", "n_rows_stepped", "n_model_calls")
 
 
 def _as_tree_list(individual: Any) -> list[Any]:
@@ -137,6 +142,18 @@ class ModelReturn:
     ) -> None:
         if not isinstance(horizon, int) or horizon < 1:
             raise ValueError(f"horizon must be a positive int, got {horizon!r}.")
+        # What a replica in another process is built from (see replica_arguments); no cache.
+        self._arguments = {
+            "primitive_set": primitive_set, "horizon": horizon, "gamma": gamma, "quality": quality,
+            "per_step": per_step, "normalization": normalization, "input_names": input_names,
+            "chunk_rows": chunk_rows, "max_rollout_rows": max_rollout_rows, "compact": compact,
+            "skip_absorbed_starts": skip_absorbed_starts, "cache": False, "cache_key": cache_key,
+            "invalid_fitness": invalid_fitness, "dtype": dtype,
+        }
+        #: where distinct individuals are rolled out: None in this process, or an object with
+        #: ``takes(n_policies, n_live_starts)`` and ``evaluate(policies, targets, n_live_starts)``
+        #: that returns their fitness and the counters it added (:mod:`gprl.distributed`).
+        self.executor: Any = None
         self.model = model
         self.horizon = horizon
         self.gamma = _discount(gamma, quality, horizon)
@@ -171,6 +188,13 @@ class ModelReturn:
             chunk_rows=self.chunk_rows, compact=compact, dtype=dtype, device=self.device, stats=self.stats,
             max_reward=self.max_reward,
         )
+
+    def replica_arguments(self) -> tuple[Any, torch.Tensor, dict[str, Any]]:
+        """``(model, start_states, keyword arguments)`` that build an equal ``ModelReturn``
+        without a cache: what a worker process holds to roll out a share of a generation.
+        ``ModelReturn(model, start_states, **arguments)._evaluate`` then gives the same
+        fitness values for the same policies, whatever share of them it gets."""
+        return self.model, self.start_states, dict(self._arguments)
 
     # ----------------------------------------------------------------- validation
     def _check_start_states(self, start_states: np.ndarray | torch.Tensor) -> torch.Tensor:
@@ -291,6 +315,18 @@ class ModelReturn:
         self.stats.seconds += time.perf_counter() - started
         return fitness
 
+    def evaluate_share(self, policies: list[list[Any]], targets: np.ndarray) -> tuple[np.ndarray, dict[str, int]]:
+        """Fitness of distinct policies (lists of trees), here, without the cache: a worker's
+        share of a generation. ``targets`` are as ``must_beat`` (``-inf``: never pruned).
+        Returns the fitness (NaN where pruned) and the counters this added (:data:`SHARE_COUNTERS`)."""
+        before = {name: getattr(self.stats, name) for name in SHARE_COUNTERS}
+        executor, self.executor = self.executor, None
+        try:
+            fitness = self._evaluate(policies, np.asarray(targets, dtype=np.float64))
+        finally:
+            self.executor = executor
+        return fitness, {name: getattr(self.stats, name) - before[name] for name in SHARE_COUNTERS}
+
     def _check_individual(self, individual: Any, position: int) -> list[Any]:
         trees = _as_tree_list(individual)
         if len(trees) != self.n_actions:
@@ -306,6 +342,12 @@ class ModelReturn:
         if n_live == 0:  # every start state is absorbing: nothing a policy does matters
             self.stats.n_evaluations += len(policies)
             return np.full(len(policies), self._mean_return(np.zeros(len(policies))))
+        if self.executor is not None and self.executor.takes(len(policies), n_live):
+            fitness, counts = self.executor.evaluate(policies, targets, n_live)
+            self.stats.n_offloaded += len(policies)
+            for name, value in counts.items():
+                setattr(self.stats, name, getattr(self.stats, name) + value)
+            return fitness
         group = max(1, self.max_rollout_rows // n_live)
         returns = [self._score(policies[start : start + group], targets[start : start + group])
                    for start in range(0, len(policies), group)]

@@ -23,6 +23,7 @@ import pandas as pd
 
 from gprl.atomic import write_json_atomically
 from gprl.data.start_states import sample_start_states
+from gprl.distributed import resolve_backend
 from gprl.front import FrontEntry, ParetoFront
 from gprl.gp.cache_key import SimplifiedKey
 from gprl.gp.complexity import ComplexityWeights, TreeLimits, individual_complexity, text_complexity
@@ -104,6 +105,24 @@ class SearchRun:
             cache_key=SimplifiedKey(self.primitive_set),
         )
         self._set_up_search()
+        self._attach_backend()
+
+    def _attach_backend(self) -> None:
+        """Hand the fitness's rollouts to the search's backend (none: this process)."""
+        backend = resolve_backend(self.search.backend)
+        self._own_backend = backend is not None and backend is not self.search.backend  # made from a name here
+        self._backend = backend
+        if backend is not None:
+            self.fitness.executor = backend.executor_for(self.fitness)
+
+    def close(self) -> None:
+        """Release the backend's workers (and a Ray instance started for this search)."""
+        executor = getattr(self.fitness, "executor", None)
+        if executor is not None:
+            executor.close()
+            self.fitness.executor = None
+        if getattr(self, "_own_backend", False):
+            self._backend.close()
 
     def _set_up_search(self) -> None:
         """What every search has, whatever it scores: needs ``search``, ``primitive_set``,
