@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
 import sympy
 
 from gprl.atomic import write_text_atomically
@@ -45,12 +46,23 @@ class FrontEntry:
         model_return: its fitness: the return on the world model.
         policy: the deployable policy.
         trees: the GP trees it came from, while in memory (not compared, not saved).
+        member_returns: with an ensemble world model, the return on each member (saved as
+            ``member_returns`` in front.json); None otherwise.
     """
 
     complexity: float
     model_return: float
     policy: Policy
     trees: tuple[Any, ...] = field(default=(), compare=False, repr=False)
+    member_returns: tuple[float, ...] | None = None
+
+    @property
+    def member_spread(self) -> float | None:
+        """Standard deviation of the return across ensemble members (None without members):
+        how far the models that fit the data equally well disagree on this policy."""
+        if self.member_returns is None or len(self.member_returns) < 2:
+            return None
+        return float(np.std(self.member_returns, ddof=1))
 
     @property
     def expression(self) -> str:
@@ -160,7 +172,7 @@ class ParetoFront:
     # ---- files
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write the front as ``front.json`` (``gprl-front/1``, docs/front-format.md), atomically."""
-        rows = [(entry.complexity, entry.model_return, entry.policy) for entry in self.entries]
+        rows = [(entry.complexity, entry.model_return, entry.policy, entry.member_returns) for entry in self.entries]
         return write_text_atomically(Path(path), encode_front(self._metadata(), rows))
 
     def _metadata(self) -> dict[str, Any]:
@@ -176,18 +188,32 @@ class ParetoFront:
         """A tidy table: complexity, model_return, expression (exact constants)."""
         import pandas as pd
 
-        return pd.DataFrame({
+        columns = {
             "complexity": [entry.complexity for entry in self.entries],
             "model_return": [float(entry.model_return) for entry in self.entries],
-            "expression": [entry.expression for entry in self.entries],
-        })
+        }
+        if self.has_member_returns:
+            columns["member_spread"] = [entry.member_spread for entry in self.entries]
+            columns["member_return_min"] = [min(entry.member_returns or [np.nan]) for entry in self.entries]
+            columns["member_return_max"] = [max(entry.member_returns or [np.nan]) for entry in self.entries]
+        columns["expression"] = [entry.expression for entry in self.entries]
+        return pd.DataFrame(columns)
+
+    @property
+    def has_member_returns(self) -> bool:
+        """Whether the entries were also scored on each member of an ensemble model."""
+        return any(entry.member_returns is not None for entry in self.entries)
 
     def table(self, digits: int = DISPLAY_DIGITS) -> str:
         """A plain-text table for terminals and logs; constants to ``digits`` significant digits."""
-        rows = [("complexity", "model_return", "expression")]
-        rows += [(f"{e.complexity:g}", f"{e.model_return:.6g}", e.display_expression(digits)) for e in self.entries]
-        widths = [max(len(row[i]) for row in rows) for i in range(2)]
-        return "\n".join(f"{a:>{widths[0]}}  {b:>{widths[1]}}  {c}" for a, b, c in rows)
+        spread = self.has_member_returns
+        rows = [("complexity", "model_return", *(("member_spread",) if spread else ()), "expression")]
+        for e in self.entries:
+            spread_text = (f"{e.member_spread:.3g}" if e.member_spread is not None else "-",) if spread else ()
+            rows.append((f"{e.complexity:g}", f"{e.model_return:.6g}", *spread_text, e.display_expression(digits)))
+        widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]) - 1)]
+        return "\n".join("  ".join(f"{cell:>{width}}" for cell, width in zip(row, widths)) + f"  {row[-1]}"
+                         for row in rows)
 
     def __str__(self) -> str:
         return self.table()
@@ -237,6 +263,13 @@ class ParetoFront:
             _, ax = plt.subplots(figsize=(6, 4))
         ax.step(self.complexities, [e.model_return for e in self.entries], where="post", marker="o",
                 label=label or "model return")
+        if self.has_member_returns:  # the range of the ensemble members' returns per entry
+            scored = [e for e in self.entries if e.member_returns is not None]
+            low = [e.model_return - min(e.member_returns) for e in scored]
+            high = [max(e.member_returns) - e.model_return for e in scored]
+            ax.errorbar([e.complexity for e in scored], [e.model_return for e in scored],
+                        yerr=[np.maximum(low, 0), np.maximum(high, 0)], fmt="none", capsize=3, alpha=0.7,
+                        label="ensemble members' range")
         if real is not None:
             ax.plot(real["complexity"], real["real_return"], marker="s", linestyle="--", label="real return")
         ax.set_xlabel("complexity")
@@ -257,7 +290,8 @@ def load_front(path: str | os.PathLike[str]) -> ParetoFront:
     path = Path(path)
     text = path.read_text(encoding="utf-8")
     metadata, rows = decode_front(text, f"front file {str(path)!r}")
-    entries = tuple(FrontEntry(complexity, model_return, policy) for complexity, model_return, policy in rows)
+    entries = tuple(FrontEntry(complexity, model_return, policy, member_returns=members)
+                    for complexity, model_return, policy, members in rows)
     return ParetoFront(entries, **metadata)
 
 

@@ -32,7 +32,9 @@ _HEADER_KEYS = (
 _FRONT_KEYS = ("format", *_HEADER_KEYS, "complexity_weights", "fitness", "entries")
 _POLICY_KEYS = ("format", *_HEADER_KEYS, "expressions")
 
-Row = tuple[float, float, Policy]
+#: complexity, fitness, policy, and the returns on each member of an ensemble model (or None)
+Row = tuple[float, float, Policy, "tuple[float, ...] | None"]
+MAX_MEMBER_RETURNS = 256  # an entry's member_returns may hold no more (docs/front-format.md)
 
 
 class _Errors:
@@ -129,7 +131,7 @@ def _layout(document: Mapping[str, Any]) -> str:
 
 def _entry_row(index: int, row: Row, document: Mapping[str, Any], names: Sequence[str]) -> dict[str, Any]:
     where = f"save_front: entries[{index}]"
-    complexity, model_return, policy = row
+    complexity, model_return, policy, member_returns = row
     for label, value in (("complexity", complexity), ("model_return", model_return)):
         if isinstance(value, bool) or not hasattr(value, "__float__"):
             raise TypeError(f"{where}: {label} must be a number, got {value!r}.")
@@ -149,11 +151,18 @@ def _entry_row(index: int, row: Row, document: Mapping[str, Any], names: Sequenc
         except ValueError as error:
             raise ValueError(f"{where}.expressions[{position}]: {error}") from None
     complexity = float(complexity)
-    return {
+    entry = {
         "complexity": int(complexity) if complexity.is_integer() else complexity,
         "fitness": float(model_return),
         "expressions": expressions,
     }
+    if member_returns is not None:
+        values = [float(value) for value in member_returns]
+        if not 1 <= len(values) <= MAX_MEMBER_RETURNS or not all(math.isfinite(value) for value in values):
+            raise ValueError(f"{where}: member_returns must be 1 to {MAX_MEMBER_RETURNS} finite numbers, "
+                             f"got {values[:8]}.")
+        entry["member_returns"] = values
+    return entry
 
 
 def _check_policy_matches(policy: Policy, document: Mapping[str, Any], names: Sequence[str], where: str) -> None:
@@ -252,7 +261,21 @@ def _read_entry(index: int, entry: Any, metadata: Mapping[str, Any], errors: _Er
         if not _is_number(entry[part]):
             errors.fail(f"{key}.{part}", f"must be a finite number, got {str(entry[part])[:40]!r}")
     policy = _policy(entry["expressions"], metadata, f"{key}.expressions", errors)
-    return entry["complexity"], float(entry["fitness"]), policy
+    return entry["complexity"], float(entry["fitness"]), policy, _member_returns(entry, key, errors)
+
+
+def _member_returns(entry: dict[str, Any], key: str, errors: _Errors) -> tuple[float, ...] | None:
+    """The optional ``member_returns``: 1 to MAX_MEMBER_RETURNS finite numbers, checked before use."""
+    if "member_returns" not in entry:
+        return None
+    values = entry["member_returns"]
+    if not isinstance(values, list) or not 1 <= len(values) <= MAX_MEMBER_RETURNS:
+        size = len(values) if isinstance(values, list) else type(values).__name__
+        errors.fail(f"{key}.member_returns", f"must be a list of 1 to {MAX_MEMBER_RETURNS} numbers, got {size}")
+    bad = next((position for position, value in enumerate(values) if not _is_number(value)), None)
+    if bad is not None:
+        errors.fail(f"{key}.member_returns[{bad}]", f"must be a finite number, got {str(values[bad])[:40]!r}")
+    return tuple(float(value) for value in values)
 
 
 def _policy(expressions: Any, metadata: Mapping[str, Any], key: str, errors: _Errors) -> Policy:

@@ -31,6 +31,7 @@ import pandas as pd
 import torch
 
 from gprl.baselines.networks import InputScaling, NetworkLayout, NeuralPolicy, PolicyBatch
+from gprl.exceptions import NotFittedError
 from gprl.progress import ProgressBar
 from gprl.search.inputs import policy_inputs
 
@@ -154,6 +155,17 @@ class NeuralPolicyBaseline:
         self.start_states_ = run.start_states
         self.horizon_, self.gamma_, self.per_step_ = run.horizon, run.gamma, run.per_step
         return self
+
+    def model_return(self, model: Any, transitions: Any, search: Any) -> float:
+        """The trained net's fitness on ``model`` (e.g. one member of an ensemble), scored as
+        :meth:`fit` scores: the start states, T, γ and inputs a run of ``search`` uses."""
+        from gprl.search.loop import SearchRun
+
+        if not hasattr(self, "policy_"):
+            raise NotFittedError("this NeuralPolicyBaseline is not fitted yet; call fit(model, transitions, search).")
+        run = SearchRun(search, model, transitions, None)
+        vectors = torch.as_tensor(self.policy_.parameters.reshape(1, -1), dtype=torch.float32, device=run.fitness.device)
+        return float(run.fitness.evaluate_batch(PolicyBatch(self.policy_.layout, vectors, self.policy_.scaling), 1)[0])
 
     def layout_for(self, n_inputs: int, n_actions: int, *, history: int) -> NetworkLayout:
         """The nets' shape: the given ``hidden`` and ``separate_nets``, else the paper's."""

@@ -69,7 +69,9 @@ class RunResult:
         lines = [
             f"GPRL run in {self.directory} ({self.seconds:.0f} s, {int(last['generation'])} generations)",
             "Pareto front (model_return: on the world model; real_return/success_rate: on the real "
-            f"task from fresh start states):\n{table}",
+            "task from fresh start states"
+            + ("; member_spread: std of the return across the ensemble's members" if "member_spread" in
+               self.front_scores else "") + f"):\n{table}",
         ]
         if self.reference_scores is not None and self.benchmark is not None:
             from gprl.cli.references import reference_lines
@@ -129,6 +131,9 @@ def run_pipeline(
     options = {"n_eval": settings.n_eval_start_states, "data": data, "progress": progress,
                "gamma": front.fitness_info["gamma"]}
     scores = real_scores(front, benchmark, settings, **options)
+    if front.has_member_returns:  # an ensemble model: how far its members disagree on each entry
+        spreads = {entry.complexity: entry.member_spread for entry in front}
+        scores.insert(list(scores.columns).index("model_return") + 1, "member_spread", scores["complexity"].map(spreads))
     scores.to_csv(directory / "front_real.csv", index=False)
     references = reference_scores(front, benchmark, settings, **options)
     zero = references[references["policy"] == "zero action"].drop(columns="policy")

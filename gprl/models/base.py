@@ -35,6 +35,10 @@ class WorldModel(Protocol):
     ``(batch, k)`` row whose first ``H * n_states`` numbers are the window, lag-major (where
     a policy's lagged inputs are read); the rest is the model's own
     (:class:`~gprl.models.rolling.RollingWorldModel`).
+
+    An ensemble may expose ``members``, a sequence of world models of the same spaces: the
+    search then scores each front entry on every member as well (``member_returns``,
+    :mod:`gprl.search.member_returns`; ``gprl_plugins.ensemble`` is one).
     """
 
     state_names: tuple[str, ...]

@@ -156,7 +156,8 @@ class GPRL:
                 horizon/discount (built from ``transitions.benchmark`` when omitted).
             resume: continue from ``checkpoint_path`` instead of starting afresh.
 
-        Sets ``pareto_front_``, ``hall_of_fame_``, ``history_``, ``front_history_``,
+        With an ensemble model (one that has ``members``), every front entry is also scored on
+        each member (``FrontEntry.member_returns``). Sets ``pareto_front_``, ``hall_of_fame_``, ``history_``, ``front_history_``,
         ``population_``, ``primitive_set_``, ``fitness_stats_`` and ``start_states_``.
         """
         self._validate()
@@ -170,6 +171,11 @@ class GPRL:
         finally:
             run.close()
         self.pareto_front_ = run.pareto_front()
+        members = getattr(model, "members", None)  # an ensemble: score each entry on every member too
+        if members:
+            from gprl.search.member_returns import with_member_returns
+
+            self.pareto_front_ = with_member_returns(self.pareto_front_, run.fitness, members)
         self.hall_of_fame_ = run.hall_of_fame
         self.primitive_set_ = run.primitive_set
         self.history_, self.front_history_ = run.histories()
