@@ -19,6 +19,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 from gprl.expressions import is_valid_variable_name, lagged_variable_names, parse_expression
+from gprl.limits import LIMITS, limit
 from gprl.policy import Normalization, Policy
 
 __all__ = ["FORMAT", "POLICY_FORMAT", "decode_front", "decode_policy", "encode_front", "encode_policy"]
@@ -199,6 +200,7 @@ def decode_front(text: str, source: str) -> tuple[dict[str, Any], list[Row]]:
     _check_weights_and_fitness(document, errors)
     if not isinstance(document["entries"], list):
         errors.fail("entries", f"must be a list, got {type(document['entries']).__name__}")
+    _check_size("entries", len(document["entries"]), "entries", errors)
     metadata = _metadata(document)
     metadata["complexity_weights"] = dict(document["complexity_weights"])
     metadata["fitness_info"] = dict(document["fitness"])
@@ -302,7 +304,20 @@ def _policy(expressions: Any, metadata: Mapping[str, Any], key: str, errors: _Er
 
 
 def _is_number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    if not isinstance(value, (int, float)) or isinstance(value, bool):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # an integer beyond float's range (JSON allows any length)
+        return False
+
+
+def _check_size(key: str, size: int, name: str, errors: _Errors) -> None:
+    """Refuse a size above the limit ``name`` of :mod:`gprl.limits` before it is used."""
+    bound, variable = limit(name)
+    if size > bound:
+        errors.fail(key, f"asks for {size:,} {LIMITS[name][2]}, more than the limit of {bound:,} "
+                    f"(raise it with {variable}=N)")
 
 
 def _check_names(document: Mapping[str, Any], key: str, errors: _Errors) -> None:
@@ -323,6 +338,9 @@ def _check_names(document: Mapping[str, Any], key: str, errors: _Errors) -> None
 def _check_header(document: Mapping[str, Any], errors: _Errors) -> None:
     if document["benchmark"] is not None and not isinstance(document["benchmark"], str):
         errors.fail("benchmark", f"must be a string or null, got {str(document['benchmark'])[:40]!r}")
+    for key, name in (("variables", "variables"), ("actions", "actions")):
+        if isinstance(document[key], list):
+            _check_size(key, len(document[key]), name, errors)
     _check_names(document, "variables", errors)
     _check_names(document, "actions", errors)
     n_actions = len(document["actions"])
@@ -335,6 +353,8 @@ def _check_header(document: Mapping[str, Any], errors: _Errors) -> None:
     history = document["history"]
     if isinstance(history, bool) or not isinstance(history, int) or history < 0:
         errors.fail("history", f"must be an integer >= 0, got {str(history)[:40]!r}")
+    _check_size("history", history, "history", errors)
+    _check_size("history", len(document["variables"]) * max(history, 1), "inputs", errors)
     _check_normalization(document["normalization"], document["variables"], errors)
     epsilon = document["protected_division_epsilon"]
     if not _is_number(epsilon) or epsilon < 0:

@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import functools
 import logging
-import sys
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -33,12 +32,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     try:
         return int(arguments.handler(arguments) or 0)
-    except (ValueError, TypeError, LookupError, FileNotFoundError, ImportError) as error:
-        print(f"gprl {arguments.command}: error: {error}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"gprl {arguments.command}: interrupted", file=sys.stderr)
-        return 130
+    except (Exception, KeyboardInterrupt) as error:  # the one error path: gprl.cli.errors
+        from gprl.cli.errors import report
+
+        return report(arguments.command, error, verbose=arguments.verbose)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,52 @@
+"""The command line's one error path: every failure ends in one line on stderr and an exit code.
+
+* **Bad input** -- a file, field, row or argument gprl refuses (``ValueError``, ``TypeError``,
+  ``LookupError``, ``OSError`` such as a missing file, a directory where a file was expected
+  or a full disk, ``OverflowError``, ``RecursionError``, ``MemoryError``) -- prints
+  ``gprl CMD: error: <what, where, what to do>`` and exits 2. Library messages already name
+  the file and key; here they are cut to one line of at most :data:`MAX_MESSAGE` characters,
+  so a bad value of kilobytes is not echoed back.
+* **Anything else** is a defect of gprl or a plugin: one line naming the exception, exit 1,
+  and the traceback only with ``-v`` (to attach to a bug report).
+* Ctrl-C exits 130.
+"""
+
+from __future__ import annotations
+
+import sys
+import traceback
+
+__all__ = ["INPUT_ERRORS", "MAX_MESSAGE", "report"]
+
+INPUT_ERRORS = (ValueError, TypeError, LookupError, OSError, OverflowError, RecursionError, MemoryError, ImportError)
+MAX_MESSAGE = 400
+
+
+def one_line(error: BaseException) -> str:
+    """The error's message on one line, shortened in the middle when it is long."""
+    text = " ".join(str(error).split()) or type(error).__name__
+    if isinstance(error, OSError) and error.filename is not None and str(error.filename) not in text:
+        text = f"{text}: {error.filename}"
+    if isinstance(error, RecursionError):
+        text = f"input nested too deeply to process ({text})"
+    elif isinstance(error, MemoryError):
+        text = f"not enough memory for what the input asks for{f' ({text})' if str(error) else ''}; use smaller sizes"
+    if len(text) > MAX_MESSAGE:
+        half = MAX_MESSAGE // 2 - 3
+        text = f"{text[:half]} ... {text[-half:]}"
+    return text
+
+
+def report(command: str, error: BaseException, *, verbose: bool) -> int:
+    """Print the one line for ``error`` raised by ``gprl command`` and return the exit code."""
+    if isinstance(error, KeyboardInterrupt):
+        print(f"gprl {command}: interrupted", file=sys.stderr)
+        return 130
+    if isinstance(error, INPUT_ERRORS):
+        print(f"gprl {command}: error: {one_line(error)}", file=sys.stderr)
+        return 2
+    print(f"gprl {command}: internal error: {type(error).__name__}: {one_line(error)}"
+          + ("" if verbose else " (run with -v for the traceback, and please report it)"), file=sys.stderr)
+    if verbose:
+        traceback.print_exception(error, file=sys.stderr)
+    return 1

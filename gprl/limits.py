@@ -1,0 +1,49 @@
+"""Limits on what an untrusted file may ask gprl to allocate or loop over.
+
+A front, policy, data sidecar, model description or checkpoint is read from disk and may
+come from anyone. Every size such a file sets is checked against these limits *before*
+anything is allocated or iterated, so a 600-byte file cannot ask for gigabytes or hours.
+The defaults are far above what the paper's benchmarks need (the Industrial Benchmark's
+policies read 6 variables x 30 lags); a user with a larger problem raises one with the
+environment variable named in the table (and in the error message):
+
+============================  ==========  ====================================
+limit                         default     environment variable
+============================  ==========  ====================================
+history (lags per variable)   1,000       ``GPRL_MAX_HISTORY``
+variables of a front/policy   1,000       ``GPRL_MAX_VARIABLES``
+policy inputs (vars x lags)   20,000      ``GPRL_MAX_INPUTS``
+actions                       100         ``GPRL_MAX_ACTIONS``
+entries of a front            10,000      ``GPRL_MAX_ENTRIES``
+============================  ==========  ====================================
+"""
+
+from __future__ import annotations
+
+import os
+
+__all__ = ["LIMITS", "limit"]
+
+#: name -> (default, environment variable, what is counted)
+LIMITS = {
+    "history": (1_000, "GPRL_MAX_HISTORY", "lags"),
+    "variables": (1_000, "GPRL_MAX_VARIABLES", "variables"),
+    "inputs": (20_000, "GPRL_MAX_INPUTS", "policy inputs (variables x lags)"),
+    "actions": (100, "GPRL_MAX_ACTIONS", "actions"),
+    "entries": (10_000, "GPRL_MAX_ENTRIES", "entries"),
+}
+
+
+def limit(name: str) -> tuple[int, str]:
+    """The limit ``name`` now (its environment variable, else the default) and that variable's name."""
+    default, variable, _ = LIMITS[name]
+    text = os.environ.get(variable)
+    if text is None:
+        return default, variable
+    try:
+        value = int(text)
+    except ValueError:
+        raise ValueError(f"{variable}={text[:40]!r} is not an integer; unset it or give a positive integer.") from None
+    if value < 1:
+        raise ValueError(f"{variable} must be a positive integer, got {value}.")
+    return value, variable

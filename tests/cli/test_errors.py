@@ -1,0 +1,90 @@
+"""The command line's one error path, and the size limits a file cannot get past.
+
+Every failure is one line on stderr: bad input exits 2 naming the file and key; a defect
+exits 1 and shows its traceback only with ``-v``. A small file asking for huge sizes is
+refused at once, naming the limit and the variable that raises it.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import pytest
+
+from gprl.cli import commands
+from gprl.cli.main import main
+
+FRONT = Path(__file__).resolve().parents[2] / "results/cart-pole/run-seed0/front.json"
+
+
+def bad_front(tmp_path: Path, change) -> Path:
+    document = json.loads(FRONT.read_text())
+    change(document)
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(document))
+    return path
+
+
+def one_line_error(capsys: pytest.CaptureFixture[str]) -> str:
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    return err
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda d: d.update(history=10**6), "history asks for 1,000,000 lags, more than the limit of 1,000 (raise it with GPRL_MAX_HISTORY=N)"),
+    (lambda d: d.update(variables=[f"v{i}" for i in range(200_000)]), "variables asks for 200,000 variables"),
+    (lambda d: d["entries"][0].update(complexity=10**400), "entries[0].complexity must be a finite number"),
+    (lambda d: d["entries"][0].update(expressions=["(" * 5000 + "theta" + ")" * 5000]), "nested deeper than 100 levels"),
+    (lambda d: d.update(entries=d["entries"] * 5000), "entries asks for 25,000 entries"),
+])
+def test_a_small_file_asking_for_huge_sizes_is_refused_at_once(tmp_path, capsys, change, message) -> None:
+    path = bad_front(tmp_path, change)
+    started = time.perf_counter()
+    assert main(["evaluate", str(path), "--n-start-states", "2", "--no-progress"]) == 2
+    assert time.perf_counter() - started < 20
+    err = one_line_error(capsys)
+    assert err.startswith(f"gprl evaluate: error: front file '{path}'") and message in err
+
+
+def test_a_limit_can_be_raised_for_a_real_need(tmp_path, capsys, monkeypatch) -> None:
+    path = bad_front(tmp_path, lambda d: d.update(variables=[f"v{i}" for i in range(1200)],
+                                                 normalization=None, entries=[]))
+    assert main(["evaluate", str(path), "--no-progress"]) == 2
+    assert "GPRL_MAX_VARIABLES" in one_line_error(capsys)
+    monkeypatch.setenv("GPRL_MAX_VARIABLES", "2000")
+    from gprl import load_front
+
+    assert load_front(path).variables[-1] == "v1199"
+
+
+def test_operating_system_errors_are_one_line_with_the_path(tmp_path, capsys) -> None:
+    (tmp_path / "front.json").mkdir()
+    assert main(["evaluate", str(tmp_path / "front.json"), "--no-progress"]) == 2
+    err = one_line_error(capsys)
+    assert "Is a directory" in err and str(tmp_path / "front.json") in err
+
+
+def test_a_defect_is_one_line_and_its_traceback_shows_only_with_verbose(monkeypatch, capsys) -> None:
+    def broken(arguments):
+        raise AttributeError("'NoneType' object has no attribute 'frame'")
+
+    monkeypatch.setattr(commands, "evaluate", broken)
+    assert main(["evaluate", "front.json"]) == 1
+    err = one_line_error(capsys)
+    assert err == ("gprl evaluate: internal error: AttributeError: 'NoneType' object has no attribute 'frame' "
+                   "(run with -v for the traceback, and please report it)")
+    assert main(["-v", "evaluate", "front.json"]) == 1
+    assert "Traceback (most recent call last)" in capsys.readouterr().err
+
+
+def test_a_long_message_is_cut_to_one_short_line(monkeypatch, capsys) -> None:
+    def verbose_failure(arguments):
+        raise ValueError("bad value " + "x" * 10_000 + "\nsecond line")
+
+    monkeypatch.setattr(commands, "evaluate", verbose_failure)
+    assert main(["evaluate", "front.json"]) == 2
+    err = one_line_error(capsys)
+    assert len(err) < 500 and " ... " in err and err.endswith("second line")
