@@ -86,6 +86,7 @@ def evaluate(
     if start_states == "data" and transitions is None:
         raise ValueError("start_states='data' needs the transitions to draw from; pass transitions=...")
     benchmark = get_benchmark(env)
+    _check_variables(entries, benchmark)
     rng = np.random.default_rng(seed)
     kwargs = dict(env_kwargs if env_kwargs is not None else (getattr(transitions, "env_kwargs", None) or {}))
     quality = quality if benchmark.kind == "physics" else None
@@ -103,6 +104,21 @@ def evaluate(
     if quality is not None:
         table.insert(3, "real_return_quality", [score[2] for score in scores])
     return table
+
+
+def _check_variables(entries: Sequence[FrontEntry], benchmark: Benchmark) -> None:
+    """A policy reads observation column i as its variable i: the names must be the task's, in order."""
+    if benchmark.state_names is None:
+        return
+    expected = tuple(benchmark.state_names)
+    for entry in entries:
+        names = tuple(entry.policy.base_variable_names)
+        if names != expected:
+            raise ValueError(
+                f"the policies read the variables ({', '.join(names[:8])}), but {benchmark.id} observes "
+                f"({', '.join(expected[:8])}) in this order; a policy would read each observation column as "
+                "the wrong variable. Score it on the task it was learned for, or fix the front's variables."
+            )
 
 
 def _score(

@@ -44,7 +44,7 @@ def collect(arguments: argparse.Namespace) -> int:
 def fit(arguments: argparse.Namespace) -> int:
     """``gprl fit DATA``: train a world model, save it and print its generalisation errors."""
     from gprl.cli.reports import model_report
-    from gprl.cli.run import known_benchmark, world_model_options
+    from gprl.cli.run import check_finite_predictions, known_benchmark, world_model_options
     from gprl.models import make, model_class
 
     data = gprl.Transitions.load(arguments.data)
@@ -62,6 +62,7 @@ def fit(arguments: argparse.Namespace) -> int:
     started = time.perf_counter()
     model.fit(data)
     seconds = time.perf_counter() - started
+    check_finite_predictions(model, data)
     out = arguments.out or arguments.data.with_name(arguments.data.stem + "-model")
     model.save(out)
     print(f"fitted {name} world model on {len(data):,} transitions in {seconds:.1f} s -> {out}")

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from gprl.atomic import write_json_atomically
@@ -230,16 +231,43 @@ def _model(
     target = directory / "model"
     if resume and target.is_dir():
         return load_model(target)
-    if given is not None:
-        model = given
-    elif model_path is not None:
-        model = load_model(model_path)
+    if given is not None or model_path is not None:
+        model = given if given is not None else load_model(model_path)
+        check_model_matches_data(model, data, str(model_path) if given is None else "the model given")
     else:
         logger.info("fitting the %s world model", settings.world_model)
         options = world_model_options(settings.world_model, data, settings.model_options(), progress=progress)
         model = make(settings.world_model, **options).fit(data)
+        check_finite_predictions(model, data)
     model.save(target)
     return model
+
+
+def check_finite_predictions(model: Any, data: Transitions) -> None:
+    """Refuse a model whose one-step predictions on held-out data are NaN or infinite: saved,
+    it would give every policy the invalid fitness and a run that says nothing."""
+    errors = getattr(model, "generalisation_errors_", None)
+    if errors is None or "rmse" not in getattr(errors, "columns", ()):
+        return
+    bad = errors[~np.isfinite(errors["rmse"].to_numpy(dtype=float))]
+    if len(bad):
+        column = "variable" if "variable" in bad.columns else bad.columns[0]
+        largest = float(np.nanmax(np.abs(data.states))) if len(data) else float("nan")
+        raise ValueError(f"the fitted model predicts NaN or infinity for {', '.join(map(str, bad[column].tolist()[:6]))} "
+                         f"on held-out episodes (the data's largest |state| is {largest:.3g}); rescale the data "
+                         "to moderate magnitudes and fit again. Nothing was saved.")
+
+
+def check_model_matches_data(model: Any, data: Transitions, source: str) -> None:
+    """A model trained on other variables, actions or another benchmark would be misread silently."""
+    for label in ("state_names", "action_names"):
+        trained, given = tuple(getattr(model, label, ())), tuple(getattr(data, label))
+        if trained != given:
+            raise ValueError(f"{source} was trained on {label} ({', '.join(trained[:8])}) but the data has "
+                             f"({', '.join(given[:8])}); fit a model on this data (leave out --model) or pass its data.")
+    trained_on = getattr(model, "benchmark", None)
+    if trained_on is not None and data.benchmark is not None and trained_on != data.benchmark:
+        raise ValueError(f"{source} was trained on {trained_on} data, but the data is {data.benchmark}'s.")
 
 
 def known_benchmark(name: str | None) -> Benchmark | None:

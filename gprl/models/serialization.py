@@ -20,6 +20,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from gprl.atomic import write_atomically, write_text_atomically
+
 WEIGHTS_FILE = "weights.pt"
 METADATA_FILE = "model.json"
 FORMAT_VERSION = 1
@@ -38,8 +40,10 @@ def save_model(
         if not isinstance(value, torch.Tensor):
             raise TypeError(f"only tensors can be saved as weights; {name!r} is a {type(value).__name__}.")
     document = {"class": class_name, "format_version": FORMAT_VERSION, **to_json_value(metadata)}
-    torch.save({name: value.detach().cpu().contiguous() for name, value in tensors.items()}, directory / WEIGHTS_FILE)
-    (directory / METADATA_FILE).write_text(json.dumps(document, indent=2, allow_nan=True))
+    weights = {name: value.detach().cpu().contiguous() for name, value in tensors.items()}
+    # Each file replaced whole (a killed save leaves the old model or none, never half of one).
+    write_atomically(directory / WEIGHTS_FILE, lambda path: torch.save(weights, path))
+    write_text_atomically(directory / METADATA_FILE, json.dumps(document, indent=2, allow_nan=True))
     return directory
 
 
@@ -59,6 +63,12 @@ def read_metadata(directory: str | Path) -> dict[str, Any]:
     document = json.loads(path.read_text())
     if not isinstance(document, dict) or "class" not in document:
         raise ValueError(f"{path} is not a gprl model description: expected a JSON object with a 'class' entry.")
+    version = document.get("format_version", FORMAT_VERSION)
+    if isinstance(version, bool) or not isinstance(version, int) or version < 1:
+        raise ValueError(f"{path}: format_version must be a positive integer, got {str(version)[:40]!r}.")
+    if version > FORMAT_VERSION:
+        raise ValueError(f"{path} was written by a newer gprl (model format {version}; this gprl reads up to "
+                         f"{FORMAT_VERSION}); upgrade gprl to load it.")
     return document
 
 
@@ -75,7 +85,14 @@ def read_model(directory: str | Path, class_name: str) -> tuple[dict[str, Any], 
             f"{str(directory)!r} holds a {metadata['class']!r} model, not a {class_name!r} one; "
             "load it with gprl.models.load_model(directory), which picks the class."
         )
-    tensors = torch.load(Path(directory) / WEIGHTS_FILE, map_location="cpu", weights_only=True)
+    weights = Path(directory) / WEIGHTS_FILE
+    try:
+        tensors = torch.load(weights, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{weights} is missing; the model directory is incomplete (save the model again).") from None
+    except Exception as error:  # a truncated or foreign file: torch raises RuntimeError, UnpicklingError, EOFError
+        raise ValueError(f"{weights} is not a readable weights file ({' '.join(str(error).split())[:160]}); "
+                         "save the model again.") from None
     if not isinstance(tensors, dict) or not all(
         isinstance(name, str) and isinstance(value, torch.Tensor) for name, value in tensors.items()
     ):

@@ -318,6 +318,11 @@ class SearchRun:
         stats = self.fitness.stats
         fitnesses = np.array([fitness_value(individual) for individual in self.population])
         valid = fitnesses[fitnesses > self.fitness.invalid_fitness]
+        if self.generation == 0 and len(fitnesses) and not len(valid):
+            raise ValueError(
+                f"every one of the {len(fitnesses)} policies of the first population produced NaN or infinity on the "
+                "world model, so there is nothing to search: the model is broken (NaN weights, or data scaled "
+                "beyond float32); refit it, and check its errors with gprl fit.")
         entries = self.hall_of_fame.entries()
         best_complexity, best_fitness = max(((c, f) for c, f, _ in entries), key=lambda item: (item[1], -item[0]))
         record = GenerationRecord(
@@ -409,7 +414,8 @@ class SearchRun:
         entries = printed_front(
             (FrontEntry(complexity, fitness, Policy.from_tree(list(individual), self.primitive_set, **policy_options),
                         tuple(individual))
-             for complexity, fitness, individual in self.hall_of_fame.entries()),
+             for complexity, fitness, individual in self.hall_of_fame.entries()
+             if fitness > self.fitness.invalid_fitness),  # the sentinel is no return to show
             self.weights,
         )
         return ParetoFront(

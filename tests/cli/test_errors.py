@@ -88,3 +88,61 @@ def test_a_long_message_is_cut_to_one_short_line(monkeypatch, capsys) -> None:
     assert main(["evaluate", "front.json"]) == 2
     err = one_line_error(capsys)
     assert len(err) < 500 and " ... " in err and err.endswith("second line")
+
+
+def test_silent_wrong_results_are_now_errors(tmp_path, capsys) -> None:
+    """A front read against the wrong variable order, a model of other data, a model format
+    from the future: each was silently misread before."""
+    document = json.loads(FRONT.read_text())
+    document["variables"], document["normalization"] = document["variables"][::-1], None
+    reversed_front = tmp_path / "reversed.json"
+    reversed_front.write_text(json.dumps(document))
+    assert main(["evaluate", str(reversed_front), "--n-start-states", "2", "--no-progress"]) == 2
+    assert "observes (theta, theta_dot, rho, rho_dot) in this order" in one_line_error(capsys)
+
+    from gprl.models import load_model
+
+    from gprl import MLPWorldModel, collect_transitions
+
+    model_dir = tmp_path / "model"
+
+    data = collect_transitions("gprl/MountainCar-v0", 600, seed=0, progress=False)
+    MLPWorldModel(seed=0, max_epochs=1, progress=False).fit(data).save(model_dir)
+    assert main(["run", "cart-pole", "--scale", "smoke", "--model", str(model_dir), "--out", str(tmp_path / "run"),
+                 "--no-progress"]) == 2
+    assert "was trained on state_names (rho, rho_dot) but the data has (theta, theta_dot, rho, rho_dot)" in \
+        one_line_error(capsys)
+    metadata = json.loads((model_dir / "model.json").read_text())
+    (model_dir / "model.json").write_text(json.dumps({**metadata, "format_version": 7}))
+    with pytest.raises(ValueError, match="written by a newer gprl \\(model format 7; this gprl reads up to 1\\)"):
+        load_model(model_dir)
+    (model_dir / "model.json").write_text(json.dumps(metadata))
+    (model_dir / "weights.pt").write_bytes(b"PK\x03\x04 not a zip")
+    with pytest.raises(ValueError, match="weights.pt is not a readable weights file"):
+        load_model(model_dir)
+
+
+def test_non_finite_models_are_refused_before_they_are_saved_or_searched(tmp_path, capsys) -> None:
+    import dataclasses
+
+    import torch
+
+    import gprl
+
+    data = gprl.collect_transitions("gprl/MountainCar-v0", 600, seed=0, progress=False)
+    frame = data.frame.copy()
+    for column in [c for c in frame.columns if c.startswith(("state_", "next_state_"))]:
+        frame[column] = frame[column] * 1e300
+    dataclasses.replace(data, frame=frame).save(tmp_path / "huge.parquet")
+    assert main(["fit", str(tmp_path / "huge.parquet"), "--max-epochs", "2", "--out", str(tmp_path / "m"),
+                 "--no-progress"]) == 2
+    assert "predicts NaN or infinity for rho, rho_dot" in one_line_error(capsys)
+    assert not (tmp_path / "m").exists()
+
+    model = gprl.MLPWorldModel(seed=0, max_epochs=1, progress=False).fit(data)
+    with torch.no_grad():
+        for weight in model.dynamics_.weights:
+            weight.fill_(float("nan"))
+    model._build_kernels()
+    with pytest.raises(ValueError, match="every one of the 10 policies of the first population produced NaN"):
+        gprl.GPRL(population_size=10, n_generations=1, n_start_states=5, progress=False).fit(model, data)
