@@ -112,8 +112,9 @@ def _check_variables(entries: Sequence[FrontEntry], benchmark: Benchmark) -> Non
         return
     expected = tuple(benchmark.state_names)
     for entry in entries:
-        names = tuple(entry.policy.base_variable_names)
-        if names != expected:
+        names = getattr(entry.policy, "base_variable_names", None)  # a NeuralPolicy is built from the task itself
+        if names is not None and tuple(names) != expected:
+            names = tuple(names)
             raise ValueError(
                 f"the policies read the variables ({', '.join(names[:8])}), but {benchmark.id} observes "
                 f"({', '.join(expected[:8])}) in this order; a policy would read each observation column as "

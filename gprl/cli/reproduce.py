@@ -140,7 +140,7 @@ def _run_one(job: tuple[dict[str, Any], str, str | None]) -> str:
     directory_path = Path(directory)
     sources = {} if shared is None else {"data_path": Path(shared) / "data.parquet", "model_path": Path(shared) / "model"}
     run_pipeline(ExperimentSettings.from_dict(values), directory_path, **sources,
-                 resume=(directory_path / "checkpoint.json").is_file(), progress=False)
+                 resume=(directory_path / "config.json").is_file(), progress=False)
     return directory
 
 
@@ -183,7 +183,7 @@ def _run_one_in_memory(values: dict[str, Any], directory: str, *, data: Any = No
 
     directory_path = Path(directory)
     run_pipeline(ExperimentSettings.from_dict(values), directory_path, data=data, model=model,
-                 resume=(directory_path / "checkpoint.json").is_file(), progress=False)
+                 resume=(directory_path / "config.json").is_file(), progress=False)
     return directory
 
 

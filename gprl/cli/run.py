@@ -36,6 +36,7 @@ import numpy as np
 import pandas as pd
 
 from gprl.atomic import write_json_atomically
+from gprl.cli.run_directory import INPUTS_FILE, RunLock, check_resume, record_inputs
 from gprl.data import Transitions, collect_transitions
 from gprl.envs.registry import Benchmark, get_benchmark
 from gprl.evaluation import evaluate
@@ -109,21 +110,33 @@ def run_pipeline(
     benchmark = get_benchmark(settings.benchmark)
     benchmark.checked_horizon(settings.horizon)  # an env without T or γ fails here, before any work
     benchmark.checked_gamma(settings.gamma)
+    with RunLock(directory):
+        return _run_locked(settings, directory, benchmark, started, data_path=data_path, model_path=model_path,
+                           resume=resume, progress=progress, backend=backend, data=data, model=model)
+
+
+def _run_locked(settings: ExperimentSettings, directory: Path, benchmark: Any, started: float, *,
+                data_path: str | Path | None, model_path: str | Path | None, resume: bool, progress: bool | None,
+                backend: Any, data: Transitions | None, model: Any) -> RunResult:
+    """:func:`run_pipeline` while it holds the directory's lock."""
     if resume:
-        settings = _resume_settings(directory, settings)
-    elif (directory / "checkpoint.json").exists():
+        settings = _resume_settings(directory, settings, data_path, model_path)
+    elif (directory / "checkpoint.json").exists() or (directory / "config.json").exists():
         raise ValueError(f"{directory} already holds a run; pass --resume to continue it or --out for a new one.")
     directory.mkdir(parents=True, exist_ok=True)
     write_json_atomically(directory / "config.json", settings.to_dict())
 
     data = _data(settings, directory, data_path, resume, progress, given=data)
     model = _model(settings, directory, data, model_path, resume, progress, given=model)
+    if not (directory / INPUTS_FILE).is_file():
+        record_inputs(directory)
+    resume_search = resume and (directory / "checkpoint.json").is_file()  # killed before its first checkpoint: start it
     search = GPRL(
         **settings.search_options(),
         checkpoint_path=directory / "checkpoint.json",
         progress=progress,
         backend=backend if backend is not None else "local",
-    ).fit(model, data, resume=resume)
+    ).fit(model, data, resume=resume_search)
     search.history_.to_csv(directory / "history.csv", index=False)
     search.front_history_.to_csv(directory / "front_history.csv", index=False)
     front = search.pareto_front_
@@ -190,12 +203,15 @@ def real_scores(
     )
 
 
-def _resume_settings(directory: Path, settings: ExperimentSettings) -> ExperimentSettings:
+def _resume_settings(directory: Path, settings: ExperimentSettings, data_path: str | Path | None,
+                     model_path: str | Path | None) -> ExperimentSettings:
     path = directory / "config.json"
     if not path.is_file():
         raise FileNotFoundError(f"--resume: {directory} holds no config.json; is it a run directory?")
     saved = ExperimentSettings.from_dict(json.loads(path.read_text(encoding="utf-8")))
     # Only how long to run may change on resume; everything else must match the original.
+    check_resume(directory, settings.to_dict(), saved.to_dict(), data_path=None if data_path is None else Path(data_path),
+                 model_path=None if model_path is None else Path(model_path))
     return saved.replace(n_generations=max(saved.n_generations, settings.n_generations), max_seconds=settings.max_seconds)
 
 

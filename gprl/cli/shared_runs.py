@@ -30,7 +30,7 @@ def run_sharing(settings: ExperimentSettings, directory: Path, shared: Path) -> 
         settings, directory,
         data_path=None if first else shared / "data.parquet",
         model_path=None if first else shared / "model",
-        resume=(directory / "checkpoint.json").is_file(),
+        resume=(directory / "config.json").is_file(),
         progress=False,
     )
     if first:  # the first run's data and model serve every other run

@@ -42,9 +42,16 @@ def save_model(
     document = {"class": class_name, "format_version": FORMAT_VERSION, **to_json_value(metadata)}
     weights = {name: value.detach().cpu().contiguous() for name, value in tensors.items()}
     # Each file replaced whole (a killed save leaves the old model or none, never half of one).
-    write_atomically(directory / WEIGHTS_FILE, lambda path: torch.save(weights, path))
+    write_atomically(directory / WEIGHTS_FILE, lambda path: _save_tensors(weights, path))
     write_text_atomically(directory / METADATA_FILE, json.dumps(document, indent=2, allow_nan=True))
     return directory
+
+
+def _save_tensors(tensors: dict[str, torch.Tensor], path: str) -> None:
+    """``torch.save`` through an open file: the archive's inner names then do not depend on
+    the (temporary) file name, so equal tensors always give byte-identical files."""
+    with open(path, "wb") as handle:
+        torch.save(tensors, handle)
 
 
 def read_metadata(directory: str | Path) -> dict[str, Any]:

@@ -167,6 +167,8 @@ class GPRL:
                 run.restore(read_checkpoint(self._checkpoint_file()))
             else:
                 run.initialise()
+                if self.checkpoint_path is not None:  # a run killed from now on resumes without rescoring
+                    run.save_checkpoint(run.seconds_elapsed)
             run.evolve()
         finally:
             run.close()

@@ -189,6 +189,14 @@ class ModelReturn:
             max_reward=self.max_reward,
         )
 
+    def max_fitness(self) -> float | None:
+        """The highest fitness any policy can have (every step at the task's ``max_reward``),
+        or None where the task does not bound its rewards: a checkpoint's cache is held to it."""
+        if self.max_reward is None:
+            return None
+        best = float(self.max_reward) * float(np.sum(self.gamma ** np.arange(self.horizon, dtype=np.float64)))
+        return best / self.horizon if self.per_step else best
+
     def replica_arguments(self) -> tuple[Any, torch.Tensor, dict[str, Any]]:
         """``(model, start_states, keyword arguments)`` that build an equal ``ModelReturn``
         without a cache: what a worker process holds to roll out a share of a generation.

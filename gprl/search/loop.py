@@ -32,7 +32,14 @@ from gprl.gp.hall_of_fame import ParetoHallOfFame
 from gprl.gp.individual import PolicyIndividual, fitness_value, tree_from_prefix_string
 from gprl.gp.operators import NewRandom
 from gprl.policy import Normalization, Policy
-from gprl.search.checkpoint import CHECKPOINT_FORMAT, generator_state, restore_generator
+from gprl.search.checkpoint import (
+    CHECKPOINT_FORMAT,
+    check_checkpoint,
+    checksum,
+    generator_state,
+    restore_generator,
+    search_parameters,
+)
 from gprl.search.fitness import ModelReturn
 from gprl.search.input_normalization import resolve_normalization
 from gprl.search.inputs import policy_inputs, policy_variables
@@ -357,8 +364,10 @@ class SearchRun:
         return self.search.checkpoint_path is not None and self.generation % self.search.checkpoint_every == 0
 
     def save_checkpoint(self, seconds_elapsed: float) -> None:
-        """Write everything a resumed run needs to continue as if never stopped."""
+        """Write everything a resumed run needs to continue as if never stopped, with the
+        parameters it was made with and a checksum (checked by :meth:`restore`)."""
         state = {
+            "search_parameters": search_parameters(self.search.get_params()),
             "format": CHECKPOINT_FORMAT,
             "generation": self.generation,
             "rng": generator_state(self.rng),
@@ -374,10 +383,18 @@ class SearchRun:
             "stagnant": self.stagnant,
             "seconds_elapsed": seconds_elapsed,
         }
+        state["checksum"] = checksum(state)
         write_json_atomically(self.search.checkpoint_path, state)
 
     def restore(self, state: Mapping[str, Any]) -> None:
-        """Continue from a state written by :meth:`save_checkpoint` (instead of :meth:`initialise`)."""
+        """Continue from a state written by :meth:`save_checkpoint` (instead of :meth:`initialise`).
+
+        Raises:
+            ValueError: the checkpoint was edited or damaged, is of a search with other
+                parameters, or caches a fitness the task cannot give.
+        """
+        check_checkpoint(state, self.search.get_params(), str(self.search.checkpoint_path),
+                         max_fitness=getattr(self.fitness, "max_fitness", lambda: None)())
         self.generation = int(state["generation"])
         self.rng = restore_generator(state["rng"])
         self.population = []

@@ -1,0 +1,102 @@
+"""A run directory is guarded: one writer, a resume that continues the same run, a checkpoint
+that cannot be swapped, edited or poisoned, and a resume that works even before the first checkpoint."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from gprl.cli.main import main
+from gprl.search.checkpoint import checksum, restore_generator
+
+RUN = ["run", "mountain-car", "--scale", "smoke", "--no-progress"]
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("runs") / "run"
+    assert main([*RUN, "--out", str(out)]) == 0
+    return out
+
+
+def copy_of(finished: Path, tmp_path: Path) -> Path:
+    target = tmp_path / "run"
+    shutil.copytree(finished, target)
+    return target
+
+
+def error_of(capsys) -> str:
+    return capsys.readouterr().err.strip()
+
+
+def test_a_second_run_cannot_write_a_directory_that_a_live_run_holds(tmp_path, capsys) -> None:
+    sleeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        out = tmp_path / "run"
+        out.mkdir()
+        (out / ".gprl-run.lock").write_text(json.dumps({"pid": sleeper.pid, "host": socket.gethostname(),
+                                                        "started": "now"}))
+        assert main([*RUN, "--out", str(out)]) == 2
+        assert f"is being written by another gprl run (pid {sleeper.pid}" in error_of(capsys)
+    finally:
+        sleeper.kill()
+        sleeper.wait()
+    assert main([*RUN, "--out", str(out)]) == 0  # the dead run's lock is taken over
+    assert not (out / ".gprl-run.lock").exists()  # and released at the end
+
+
+def test_resume_refuses_other_settings_and_other_inputs(finished, tmp_path, capsys) -> None:
+    run = copy_of(finished, tmp_path)
+    assert main([*RUN, "--out", str(run), "--resume", "--seed", "3"]) == 2
+    assert "holds a run with seed=0, but 3 was asked for" in error_of(capsys)
+    other = tmp_path / "other.parquet"
+    assert main(["collect", "mountain-car", "--n-transitions", "300", "--seed", "5", "--out", str(other),
+                 "--no-progress"]) == 0
+    capsys.readouterr()
+    assert main([*RUN, "--out", str(run), "--resume", "--data", str(other)]) == 2
+    assert "is not the data this run was started on" in error_of(capsys)
+    assert main([*RUN, "--out", str(run), "--resume", "--n-generations", "3"]) == 0  # how long may change
+
+
+def _edit_checkpoint(run: Path, change, *, reseal: bool) -> None:
+    path = run / "checkpoint.json"
+    state = json.loads(path.read_text())
+    change(state)
+    if reseal:
+        state["checksum"] = checksum(state)
+    path.write_text(json.dumps(state))
+
+
+@pytest.mark.parametrize("change, reseal, message", [
+    (lambda s: s["fitness_cache"]["entries"][0].__setitem__(1, 5.0), False, "was modified or damaged"),
+    (lambda s: s["fitness_cache"]["entries"][0].__setitem__(1, 5.0), True, "caches a fitness of 5.0, impossible"),
+    (lambda s: s["search_parameters"].__setitem__("population_size", 999), True,
+     "is of a search with population_size=999, not 20"),
+])
+def test_an_edited_or_foreign_checkpoint_is_refused(finished, tmp_path, capsys, change, reseal, message) -> None:
+    run = copy_of(finished, tmp_path)
+    _edit_checkpoint(run, change, reseal=reseal)
+    assert main([*RUN, "--out", str(run), "--resume", "--n-generations", "3"]) == 2
+    assert message in error_of(capsys)
+
+
+def test_a_run_killed_before_its_first_checkpoint_resumes_without_collecting_again(finished, tmp_path) -> None:
+    run = copy_of(finished, tmp_path)
+    for name in ("checkpoint.json", "front.json", "front_real.csv", "history.csv"):
+        (run / name).unlink()
+    stamp = os.stat(run / "data.parquet").st_mtime_ns
+    assert main([*RUN, "--out", str(run), "--resume"]) == 0
+    assert os.stat(run / "data.parquet").st_mtime_ns == stamp
+    assert (run / "front.json").read_text() == (finished / "front.json").read_text()
+
+
+def test_a_checkpoint_cannot_name_an_arbitrary_numpy_attribute() -> None:
+    with pytest.raises(ValueError, match="names bit generator 'load'; expected one of PCG64"):
+        restore_generator({"bit_generator": "load", "state": {}})
