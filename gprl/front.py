@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections import Counter
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -101,7 +102,8 @@ class ParetoFront:
                 raise TypeError(f"a ParetoFront holds FrontEntry objects, got {type(entry).__name__}.")
         complexities = [entry.complexity for entry in entries]
         if len(set(complexities)) != len(complexities):
-            raise ValueError(f"a front has one entry per complexity, got complexities {sorted(complexities)}.")
+            repeated = sorted(c for c, count in Counter(complexities).items() if count > 1)
+            raise ValueError(f"a front has one entry per complexity, but complexities {repeated[:8]} occur more than once.")
         set_field = object.__setattr__.__get__(self)
         set_field("entries", tuple(sorted(entries, key=lambda entry: entry.complexity)))
         for name in ("variables", "actions"):
@@ -289,10 +291,14 @@ def load_front(path: str | os.PathLike[str]) -> ParetoFront:
     """
     path = Path(path)
     text = path.read_text(encoding="utf-8")
-    metadata, rows = decode_front(text, f"front file {str(path)!r}")
+    source = f"front file {str(path)!r}"
+    metadata, rows = decode_front(text, source)
     entries = tuple(FrontEntry(complexity, model_return, policy, member_returns=members)
                     for complexity, model_return, policy, members in rows)
-    return ParetoFront(entries, **metadata)
+    try:
+        return ParetoFront(entries, **metadata)
+    except ValueError as error:
+        raise ValueError(f"{source}: {error}") from None
 
 
 def _rounded_text(expr: sympy.Expr, digits: int) -> str:

@@ -15,6 +15,8 @@ variables of a front/policy   1,000       ``GPRL_MAX_VARIABLES``
 policy inputs (vars x lags)   20,000      ``GPRL_MAX_INPUTS``
 actions                       100         ``GPRL_MAX_ACTIONS``
 entries of a front            10,000      ``GPRL_MAX_ENTRIES``
+physics substeps per step     10,000      ``GPRL_MAX_SUBSTEPS``
+episode length (horizon)      100,000     ``GPRL_MAX_HORIZON``
 ============================  ==========  ====================================
 """
 
@@ -22,7 +24,7 @@ from __future__ import annotations
 
 import os
 
-__all__ = ["LIMITS", "limit"]
+__all__ = ["LIMITS", "check_limit", "limit"]
 
 #: name -> (default, environment variable, what is counted)
 LIMITS = {
@@ -31,6 +33,8 @@ LIMITS = {
     "inputs": (20_000, "GPRL_MAX_INPUTS", "policy inputs (variables x lags)"),
     "actions": (100, "GPRL_MAX_ACTIONS", "actions"),
     "entries": (10_000, "GPRL_MAX_ENTRIES", "entries"),
+    "substeps": (10_000, "GPRL_MAX_SUBSTEPS", "integration substeps per step"),
+    "horizon": (100_000, "GPRL_MAX_HORIZON", "steps per episode"),
 }
 
 
@@ -47,3 +51,12 @@ def limit(name: str) -> tuple[int, str]:
     if value < 1:
         raise ValueError(f"{variable} must be a positive integer, got {value}.")
     return value, variable
+
+
+def check_limit(name: str, value: int, what: str) -> int:
+    """``value`` if it is within the limit ``name``, else a ValueError naming ``what`` and the variable."""
+    bound, variable = limit(name)
+    if value > bound:
+        raise ValueError(f"{what} is {value:,}, more than the limit of {bound:,} {LIMITS[name][2]} "
+                         f"(raise it with {variable}=N).")
+    return value

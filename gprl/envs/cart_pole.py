@@ -24,6 +24,7 @@ from gprl.envs.generic import (
     set_fields,
     split_last_axis,
 )
+from gprl.limits import check_limit
 
 FAILURE_REWARD = -1.0
 OFF_TARGET_REWARD = -0.1
@@ -88,8 +89,8 @@ class CartPolePhysics:
         values["gravity"] = check_finite("gravity", self.gravity)
         if values["gravity"] < 0:
             raise ValueError(f"gravity must be non-negative, got {self.gravity!r}.")
-        values["n_substeps"] = check_count("n_substeps", self.n_substeps)
-        values["horizon"] = check_count("horizon", self.horizon)
+        values["n_substeps"] = check_limit("substeps", check_count("n_substeps", self.n_substeps), "n_substeps")
+        values["horizon"] = check_limit("horizon", check_count("horizon", self.horizon), "horizon")
         values["gamma"] = check_discount(self.gamma)
         pairs = (("target_angle", "angle_limit"), ("target_position", "position_limit"))
         for target, limit in pairs:

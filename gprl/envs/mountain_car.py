@@ -24,6 +24,7 @@ from gprl.envs.generic import (
     set_fields,
     split_last_axis,
 )
+from gprl.limits import check_limit
 
 START_POSITION_LOW = -1.2  # [GPRL] starts are U[-1.2, goal] x {0}
 
@@ -71,11 +72,11 @@ class MountainCarPhysics:
             "force_scale": check_positive("force_scale", self.force_scale),
             "force_limit": check_positive("force_limit", self.force_limit),
             "dt": check_positive("dt", self.dt),
-            "n_substeps": check_count("n_substeps", self.n_substeps),
+            "n_substeps": check_limit("substeps", check_count("n_substeps", self.n_substeps), "n_substeps"),
             "goal_position": check_finite("goal_position", self.goal_position),
             "gravity": check_finite("gravity", self.gravity),
             "mass": check_positive("mass", self.mass),
-            "horizon": check_count("horizon", self.horizon),
+            "horizon": check_limit("horizon", check_count("horizon", self.horizon), "horizon"),
             "gamma": check_discount(self.gamma),
         }
         if values["goal_position"] <= START_POSITION_LOW:

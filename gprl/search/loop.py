@@ -393,8 +393,21 @@ class SearchRun:
             ValueError: the checkpoint was edited or damaged, is of a search with other
                 parameters, or caches a fitness the task cannot give.
         """
-        check_checkpoint(state, self.search.get_params(), str(self.search.checkpoint_path),
+        path = str(self.search.checkpoint_path)
+        check_checkpoint(state, self.search.get_params(), path,
                          max_fitness=getattr(self.fitness, "max_fitness", lambda: None)())
+        population = state.get("population")
+        if not isinstance(population, list) or len(population) != self.search.population_size:
+            size = len(population) if isinstance(population, list) else type(population).__name__
+            raise ValueError(f"checkpoint {path} holds a population of {size}, not {self.search.population_size}; "
+                             "delete it to start afresh.")
+        try:
+            self._restore_state(state)
+        except (LookupError, TypeError, ValueError, AttributeError, OverflowError) as error:
+            raise ValueError(f"checkpoint {path} is not a complete gprl checkpoint ({type(error).__name__}: "
+                             f"{str(error)[:160]}); delete it to start afresh.") from None
+
+    def _restore_state(self, state: Mapping[str, Any]) -> None:
         self.generation = int(state["generation"])
         self.rng = restore_generator(state["rng"])
         self.population = []
