@@ -3,7 +3,7 @@ loads or fails with gprl's one-line error naming the file; no other exception, n
 bounded memory.
 
 The default (CI) profile runs a fixed, derandomized set of a few thousand cases;
-``GPRL_FUZZ_PROFILE=explore`` draws fresh ones, 20x as many. ``GPRL_FUZZ_REPORT=path.jsonl``
+``GPRL_FUZZ_PROFILE=explore`` draws fresh ones, 50x as many (165,000). ``GPRL_FUZZ_REPORT=path.jsonl``
 appends each category's counts (cases, gprl errors, loaded, other exceptions, hangs, peak memory).
 """
 
@@ -24,7 +24,7 @@ EXPLORE = os.environ.get("GPRL_FUZZ_PROFILE") == "explore"
 
 @pytest.mark.parametrize("category", list(CASES))
 def test_mutated_files_load_or_fail_with_gprls_error(category: str) -> None:
-    n_cases = CASES[category] * (20 if EXPLORE else 1)
+    n_cases = CASES[category] * (50 if EXPLORE else 1)
     command = [sys.executable, str(HERE / "fuzz_cases.py"), category, str(n_cases), *(["--explore"] if EXPLORE else [])]
     result = subprocess.run(command, capture_output=True, text=True, timeout=36_000 if EXPLORE else 600)
     assert result.returncode == 0, result.stderr[-3000:]
