@@ -209,3 +209,14 @@ def test_reproduce_paper_example_writes_the_report(tmp_path: Path) -> None:
     text = report.read_text()
     assert "## gprl/MountainCar-v0" in text and "2 finished GPRL runs" in text
     assert (tmp_path / "mountain-car" / "fig_real_fronts.png").is_file()
+
+
+def test_ensemble_uncertainty_example_puts_every_entry_and_the_nn_on_the_gap_figure(tmp_path: Path) -> None:
+    example = load_example("ensemble_uncertainty")
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert example.main(["--quick", "--benchmarks", "cart-pole", "--out", str(tmp_path), "--no-progress"]) == 0
+    points = pd.read_csv(tmp_path / "points.csv")
+    assert set(points["policy"]) == {"GPRL", "NN"} and (points["member_spread"] > 0).all()
+    assert (points["gap"] == points["model_return"] - points["real_return"]).all()
+    assert (tmp_path / "fig_gap_vs_spread.png").stat().st_size > 10_000
+    assert gprl.load_front(tmp_path / "cart-pole" / "front.json").has_member_returns
