@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import os
 
-__all__ = ["LIMITS", "check_limit", "limit"]
+__all__ = ["LIMITS", "check_limit", "environment_count", "limit"]
 
 #: name -> (default, environment variable, what is counted)
 LIMITS = {
@@ -38,19 +38,24 @@ LIMITS = {
 }
 
 
-def limit(name: str) -> tuple[int, str]:
-    """The limit ``name`` now (its environment variable, else the default) and that variable's name."""
-    default, variable, _ = LIMITS[name]
+def environment_count(variable: str, default: int) -> int:
+    """A positive integer from the environment variable ``variable``, else ``default``."""
     text = os.environ.get(variable)
     if text is None:
-        return default, variable
+        return default
     try:
         value = int(text)
     except ValueError:
-        raise ValueError(f"{variable}={text[:40]!r} is not an integer; unset it or give a positive integer.") from None
+        value = 0
     if value < 1:
-        raise ValueError(f"{variable} must be a positive integer, got {value}.")
-    return value, variable
+        raise ValueError(f"{variable} must be a positive integer, got {text[:40]!r}; unset it or give one.")
+    return value
+
+
+def limit(name: str) -> tuple[int, str]:
+    """The limit ``name`` now (its environment variable, else the default) and that variable's name."""
+    default, variable, _ = LIMITS[name]
+    return environment_count(variable, default), variable
 
 
 def check_limit(name: str, value: int, what: str) -> int:

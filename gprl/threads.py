@@ -28,6 +28,8 @@ import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 
+from gprl.limits import environment_count
+
 __all__ = ["kernel_threads", "passive_pool", "prefer_passive_waiting", "rollout_threads", "usable_cores"]
 
 _SPIN_SETTINGS = ("GOMP_SPINCOUNT", "OMP_WAIT_POLICY")
@@ -67,16 +69,7 @@ def usable_cores() -> int:
 
 
 def _from_environment(name: str, default: int) -> int:
-    value = os.environ.get(name)
-    if value is None:
-        return default
-    try:
-        count = int(value)
-    except ValueError:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}.") from None
-    if count < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}.")
-    return count
+    return environment_count(name, default)
 
 
 def kernel_threads() -> int:
