@@ -108,6 +108,10 @@ def check_checkpoint(state: Mapping[str, Any], parameters: Mapping[str, Any], pa
         number = item[1] if isinstance(item, list) and len(item) == 2 else None
         if not isinstance(number, (int, float)) or isinstance(number, bool):
             raise ValueError(f"checkpoint {path} has a fitness-cache entry that is not [key, number]; delete it.")
+        try:
+            number = float(number)
+        except OverflowError:  # an integer beyond float's range
+            number = math.inf
         if math.isnan(number) or (max_fitness is not None and number > max_fitness + 1e-9):
             raise ValueError(f"checkpoint {path} caches a fitness of {number!r}, impossible on this task "
                              f"(at most {max_fitness!r}); delete the checkpoint to start afresh.")
