@@ -112,6 +112,6 @@ def check_checkpoint(state: Mapping[str, Any], parameters: Mapping[str, Any], pa
             number = float(number)
         except OverflowError:  # an integer beyond float's range
             number = math.inf
-        if math.isnan(number) or (max_fitness is not None and number > max_fitness + 1e-9):
+        if not math.isfinite(number) or (max_fitness is not None and number > max_fitness + 1e-9):
             raise ValueError(f"checkpoint {path} caches a fitness of {number!r}, impossible on this task "
                              f"(at most {max_fitness!r}); delete the checkpoint to start afresh.")
