@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from gprl.front import FrontEntry, ParetoFront, load_front
 from gprl.front_format import FORMAT
@@ -312,3 +314,38 @@ def test_front_plot_draws_model_and_real_returns():
     ax = front.plot(real=real)
     assert [line.get_label() for line in ax.get_lines()] == ["model return", "real return"]
     assert ax.get_xlabel() == "complexity"
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_every_saved_front_of_grown_policies_loads_back_to_the_same_actions(tmp_path_factory, seed):
+    """The printer emits only the grammar: a front of random grown policies (with
+    normalisation) saves, loads and acts as before, or saving refuses with a message."""
+    from gprl.gp.init import grow_tree
+    from gprl.gp.primitive_set import default_primitive_set
+
+    names = ("x", "v", "w")
+    primitive_set = default_primitive_set(names)
+    rng = np.random.default_rng(seed)
+    normalization = {"mean": {n: float(m) for n, m in zip(names, rng.normal(size=3))},
+                     "std": {n: float(s) for n, s in zip(names, rng.uniform(0.5, 2, size=3))}}
+    entries, seen = [], set()
+    for _ in range(6):
+        policy = Policy.from_tree(grow_tree(primitive_set, rng, int(rng.integers(1, 6))), primitive_set,
+                                       action_low=-2.0, action_high=2.0, normalization=normalization)
+        complexity = len(seen) + 1
+        seen.add(complexity)
+        entries.append(FrontEntry(complexity, float(-complexity), policy))
+    front = ParetoFront(tuple(entries), benchmark=None, variables=names, actions=("a",), action_low=(-2.0,),
+                             action_high=(2.0,), normalization=Policy.from_strings(
+                                 "x", names, action_low=-2, action_high=2, normalization=normalization).normalization)
+    path = tmp_path_factory.mktemp("front") / "front.json"
+    try:
+        front.save(path)
+    except ValueError as error:  # outside the grammar (e.g. a power above 64): refused, never misprinted
+        assert "cannot be written in the front format" in str(error) or "entries[" in str(error)
+        return
+    loaded = load_front(path)
+    states = rng.normal(scale=3.0, size=(200, 3))
+    for original, back in zip(front.entries, loaded.entries):
+        np.testing.assert_allclose(back.policy(states), original.policy(states), rtol=1e-9, atol=1e-9)
