@@ -31,7 +31,8 @@ from gprl.front import FrontEntry
 from gprl.policy import Policy
 from gprl.regression.fitness import RegressionError
 from gprl.search.estimator import GPRL
-from gprl.search.loop import SearchRun, printed_front
+from gprl.search.front_building import printed_front
+from gprl.search.loop import SearchRun
 
 __all__ = ["SymbolicRegressor"]
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -24,14 +24,13 @@ import pandas as pd
 from gprl.atomic import write_json_atomically
 from gprl.data.start_states import sample_start_states
 from gprl.distributed import resolve_backend
-from gprl.front import FrontEntry, ParetoFront
+from gprl.front import ParetoFront
 from gprl.gp.cache_key import SimplifiedKey
-from gprl.gp.complexity import ComplexityWeights, TreeLimits, individual_complexity, text_complexity
+from gprl.gp.complexity import ComplexityWeights, TreeLimits, individual_complexity
 from gprl.gp.elite import best_individuals, best_per_complexity
 from gprl.gp.hall_of_fame import ParetoHallOfFame
 from gprl.gp.individual import PolicyIndividual, fitness_value, tree_from_prefix_string
 from gprl.gp.operators import NewRandom
-from gprl.policy import Normalization, Policy
 from gprl.search.checkpoint import (
     CHECKPOINT_FORMAT,
     check_checkpoint,
@@ -41,6 +40,7 @@ from gprl.search.checkpoint import (
     search_parameters,
 )
 from gprl.search.fitness import ModelReturn
+from gprl.search.front_building import search_front
 from gprl.search.input_normalization import resolve_normalization
 from gprl.search.inputs import policy_inputs, policy_variables
 from gprl.progress import ProgressBar
@@ -433,77 +433,4 @@ class SearchRun:
 
     def pareto_front(self) -> ParetoFront:
         """The hall of fame's front as deployable policies, with what scoring them meant."""
-        normalization = normalization_for(self.model.state_names, self.normalization)
-        policy_options = {
-            "action_low": tuple(self.model.action_low),
-            "action_high": tuple(self.model.action_high),
-            "normalization": normalization,
-            "history": self.history,
-            "action_names": tuple(self.model.action_names),
-        }
-        entries = printed_front(
-            (FrontEntry(complexity, fitness, Policy.from_tree(list(individual), self.primitive_set, **policy_options),
-                        tuple(individual))
-             for complexity, fitness, individual in self.hall_of_fame.entries()
-             if fitness > self.fitness.invalid_fitness),  # the sentinel is no return to show
-            self.weights,
-        )
-        return ParetoFront(
-            tuple(entries),
-            benchmark=getattr(self.transitions, "benchmark", None),
-            variables=tuple(self.model.state_names),
-            actions=tuple(self.model.action_names),
-            action_low=tuple(self.model.action_low),
-            action_high=tuple(self.model.action_high),
-            history=self.history,
-            normalization=None if normalization is None else Normalization.from_dict(normalization),
-            division_epsilon=self.primitive_set.division_epsilon,
-            complexity_weights=self.weights.to_front_format(),
-            fitness_info={
-                "source": "model",
-                "horizon": self.horizon,
-                "gamma": self.gamma,
-                "start_states": self.search.start_states,
-                "n_start_states": self.search.n_start_states,
-                "per_step": self.per_step,
-            },
-        )
-
-
-def printed_front(entries: Iterable[FrontEntry], weights: ComplexityWeights) -> list[FrontEntry]:
-    """The non-dominated entries, each at the complexity of the expression it prints.
-
-    The hall of fame keys individuals by their trees' complexity; the printed (simplified)
-    expression can be simpler (``69.51*rho_dot - 1`` from a larger tree). Entries are moved to
-    their printed complexity, the fittest per level kept (the first, from the simpler tree, of
-    equals), and an entry kept only if it beats every simpler one. Expressions outside the
-    front-format grammar (user primitives) keep their trees' complexity.
-    """
-    best: dict[float, FrontEntry] = {}
-    for entry in entries:
-        try:
-            complexity = text_complexity(entry.policy.expression_strings, entry.policy.variable_names, weights)
-        except ValueError:
-            complexity = entry.complexity
-        current = best.get(complexity)
-        if current is None or entry.model_return > current.model_return:
-            best[complexity] = FrontEntry(complexity, entry.model_return, entry.policy, entry.trees)
-    front, best_return = [], -math.inf
-    for complexity in sorted(best):
-        if best[complexity].model_return > best_return:
-            best_return = best[complexity].model_return
-            front.append(best[complexity])
-    return front
-
-
-def normalization_for(
-    variables: Sequence[str], normalization: tuple[np.ndarray, np.ndarray] | None
-) -> dict[str, dict[str, float]] | None:
-    """``(mean, std)`` arrays as ``{"mean": {name: x}, "std": {...}}`` (the front format's)."""
-    if normalization is None:
-        return None
-    mean, std = normalization
-    return {
-        "mean": {name: float(value) for name, value in zip(variables, mean)},
-        "std": {name: float(value) for name, value in zip(variables, std)},
-    }
+        return search_front(self)
