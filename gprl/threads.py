@@ -30,7 +30,12 @@ from contextlib import contextmanager
 
 from gprl.limits import environment_count
 
-__all__ = ["kernel_threads", "passive_pool", "prefer_passive_waiting", "rollout_threads", "usable_cores"]
+__all__ = ["THREAD_VARIABLES", "kernel_threads", "passive_pool", "prefer_passive_waiting", "rollout_threads",
+           "usable_cores"]
+
+#: every thread pool's size setting; a worker process given k cores sets all of them to k before torch loads
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS", "GPRL_KERNEL_THREADS",
+                    "GPRL_ROLLOUT_THREADS")
 
 _SPIN_SETTINGS = ("GOMP_SPINCOUNT", "OMP_WAIT_POLICY")
 _passive: bool | None = None  # decided once, by prefer_passive_waiting()

@@ -28,12 +28,11 @@ from pathlib import Path
 from typing import Any
 
 from gprl.atomic import write_json_atomically
+from gprl.threads import THREAD_VARIABLES
 
 logger = logging.getLogger(__name__)
 
 DEFAULT_BENCHMARKS = ("mountain-car", "cart-pole", "industrial-benchmark")
-THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS", "GPRL_KERNEL_THREADS",
-                    "GPRL_ROLLOUT_THREADS")
 
 
 def reproduce(benchmarks: Sequence[str] = DEFAULT_BENCHMARKS, *, scale: str = "quick", n_runs: int = 10,

@@ -21,13 +21,12 @@ from typing import Any
 import numpy as np
 
 from gprl.search.fitness import SHARE_COUNTERS
+from gprl.threads import THREAD_VARIABLES
 
 logger = logging.getLogger(__name__)
 
 __all__ = ["RayBackend", "RayRolloutExecutor"]
 
-THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS", "GPRL_KERNEL_THREADS",
-                    "GPRL_ROLLOUT_THREADS")
 
 
 class RayBackend:
@@ -144,8 +143,7 @@ class RayRolloutExecutor:
     def n_chunks(self, n_policies: int, n_live_starts: int) -> int:
         """Chunks a batch is split into: two per actor (so a fast one takes more), at least
         ``min_chunk_rollouts`` rollouts each; 0: too small, evaluate locally."""
-        chunks = min(2 * len(self.actors), n_policies, n_policies * n_live_starts // self.backend.min_chunk_rollouts)
-        return max(0, chunks)
+        return min(2 * len(self.actors), n_policies, n_policies * n_live_starts // self.backend.min_chunk_rollouts)
 
     def takes(self, n_policies: int, n_live_starts: int) -> bool:
         return self.n_chunks(n_policies, n_live_starts) >= 1
