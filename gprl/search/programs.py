@@ -101,6 +101,9 @@ class TreePrograms:
         self._level_stops = np.searchsorted(levels, np.arange(tables.n_levels), side="right")
         self._blocks = self._external_blocks()
         self._tree_rows = torch.as_tensor(tree_rows, dtype=torch.long)
+        # Output tree i is tree i % (n_trees / n_groups) of its group (outputs are slab-major).
+        self._output_rows = np.ascontiguousarray(tree_rows, dtype=np.int64)
+        self._output_groups = np.ascontiguousarray(program_group[tables.tree_program[tree_rows]], dtype=np.int64)
 
     def _external_blocks(self) -> list[list[_ExternalBlock]]:
         tables = self.tables
@@ -127,22 +130,59 @@ class TreePrograms:
             inputs: ``(n_rows, n_inputs)`` when all trees share their inputs, or
                 ``(n_groups, n_rows, n_inputs)`` where each tree reads the slab of its group.
         """
+        inputs = checked_slabs(inputs, self.n_groups, self.n_inputs)
+        n_groups, n_rows = int(inputs.shape[0]), int(inputs.shape[1])
+        rows = inputs.detach().to(device="cpu", dtype=torch.float32).reshape(n_groups * n_rows, self.n_inputs)
+        starts = np.arange(n_groups, dtype=np.int64) * n_rows
+        sink = self._run(rows.contiguous(), starts, np.full(n_groups, n_rows, dtype=np.int64), n_rows)
+        return sink.index_select(0, self._tree_rows)
+
+    def evaluate_segments(self, inputs: torch.Tensor, starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
+        """The trees' outputs where group ``g`` reads only rows ``starts[g] : starts[g] + counts[g]``.
+
+        The rows of a rollout whose live rows are stored policy by policy
+        (:mod:`gprl.search.segment_rollout`): no work on rows that have finished.
+
+        Args:
+            inputs: ``(n_rows, n_inputs)``; the groups' segments cover every row once.
+            starts, counts: ``(n_groups,)`` int64.
+
+        Returns:
+            ``(n_rows, n_trees // n_groups)`` float32: row ``starts[g] + r`` holds the
+            outputs of group ``g``'s trees, in their order, at its ``r``-th row.
+        """
+        if inputs.dim() != 2 or inputs.shape[1] != self.n_inputs or self.n_trees % max(self.n_groups, 1):
+            raise ValueError(f"inputs must have shape (n_rows, {self.n_inputs}) and every group as many trees; "
+                             f"got {tuple(inputs.shape)} for {self.n_trees} trees in {self.n_groups} groups.")
+        starts = np.ascontiguousarray(starts, dtype=np.int64)
+        counts = np.ascontiguousarray(counts, dtype=np.int64)
+        rows = inputs.detach().to(device="cpu", dtype=torch.float32).contiguous()
+        width = int(counts.max()) if len(counts) else 0
+        outputs = np.empty((len(rows), self.n_trees // max(self.n_groups, 1)), dtype=np.float32)
+        if width and len(self.programs):
+            sink = self._run(rows, starts, counts, width)
+            _scatter_kernel()(sink.numpy(), self._output_rows, self._output_groups, starts, counts, outputs)
+        return outputs
+
+    def _run(self, rows: torch.Tensor, starts: np.ndarray, counts: np.ndarray, width: int) -> torch.Tensor:
+        """Run every program on its group's rows; the sink, ``(n_sink_rows, width)``.
+
+        A group with fewer than ``width`` rows leaves the rest of its sink rows unset; an
+        external's torch function computes on them too (elementwise, its results unread).
+        """
         import numba
 
-        inputs = checked_slabs(inputs, self.n_groups, self.n_inputs)
         tables = self.tables
-        n_rows = int(inputs.shape[1])
-        rows = inputs.detach().to(device="cpu", dtype=torch.float32).contiguous()
-        sink = torch.empty(tables.n_sink_rows, n_rows, dtype=torch.float32)
-        values = torch.empty(tables.n_externals, n_rows, dtype=torch.float32)
-        if n_rows and len(self.programs):
+        sink = torch.empty(tables.n_sink_rows, width, dtype=torch.float32)
+        values = torch.empty(tables.n_externals, width, dtype=torch.float32)
+        if width and len(self.programs):
             configure_numba_layer()
             numba.set_num_threads(max(1, min(kernel_threads(), numba.config.NUMBA_NUM_THREADS)))
             kernel = _kernel()
             start = 0
             for level, stop in enumerate(self._level_stops):
                 if stop > start:
-                    kernel(rows.numpy(), tables.code, tables.constants, tables.program_start,
+                    kernel(rows.numpy(), starts, counts, tables.code, tables.constants, tables.program_start,
                            tables.program_stop, tables.program_root, tables.program_sink, self.program_group,
                            self.programs[start:stop], tables.widest, np.float32(tables.epsilon),
                            values.numpy(), sink.numpy())
@@ -151,10 +191,10 @@ class TreePrograms:
                     arguments = [sink.index_select(0, argument_rows) for argument_rows in block.arguments]
                     arguments = [value != 0 if is_bool else value
                                  for value, is_bool in zip(arguments, block.boolean_arguments)]
-                    result = torch.empty(len(block.nodes), n_rows, dtype=torch.float32)
+                    result = torch.empty(len(block.nodes), width, dtype=torch.float32)
                     result.copy_(block.function(*arguments))  # bools become 0/1, scalars broadcast
                     values.index_copy_(0, block.nodes, result)
-        return sink.index_select(0, self._tree_rows)
+        return sink
 
     def subset(self, groups: Sequence[int] | np.ndarray) -> TreePrograms:
         """The trees of input slabs ``groups`` only (slab ``groups[j]`` becomes slab ``j``).
@@ -217,25 +257,25 @@ def _kernel() -> Any:
 
     # No fastmath: every node rounds once, as its torch form does.
     @njit(parallel=True, cache=True, nogil=True)
-    def run_programs(inputs, code, constants, starts, stops, roots, sinks, groups, programs, widest, epsilon,
+    def run_programs(inputs, row_starts, row_counts, code, constants, starts, stops, roots, sinks, groups, programs, widest, epsilon,
                      externals, sink):
         n_programs = programs.shape[0]
-        n_rows = inputs.shape[1]
+        width = sink.shape[1]
         n_tasks = min(n_programs, TASKS)
         per_task = (n_programs + n_tasks - 1) // n_tasks
         for task in prange(n_tasks):
-            registers = np.empty((widest, n_rows), dtype=np.float32)
+            registers = np.empty((widest, width), dtype=np.float32)
             for item in range(task * per_task, min(n_programs, (task + 1) * per_task)):
                 program = programs[item]
                 group = groups[program]
+                base, n_rows = row_starts[group], row_counts[group]
                 for instruction in range(starts[program], stops[program]):
                     operation = code[instruction, 0]
                     target = registers[code[instruction, 1]]
                     if operation == VARIABLE:
-                        source = inputs[group]
                         column = code[instruction, 2]
                         for r in range(n_rows):
-                            target[r] = source[r, column]
+                            target[r] = inputs[base + r, column]
                         continue
                     if operation == CONSTANT:
                         value = constants[code[instruction, 2]]
@@ -297,3 +337,22 @@ def _kernel() -> Any:
                     out[r] = root[r]
 
     return run_programs
+
+
+@lru_cache(maxsize=None)
+def _scatter_kernel() -> Any:
+    """Copy the trees' sink rows into the row-major outputs of :meth:`TreePrograms.evaluate_segments`."""
+    from numba import njit, prange
+
+    @njit(parallel=True, cache=True, nogil=True)
+    def scatter(sink, output_rows, output_groups, starts, counts, outputs):
+        n_outputs = outputs.shape[1]
+        for item in prange(output_rows.shape[0]):
+            group = output_groups[item]
+            column = item % n_outputs
+            source = sink[output_rows[item]]
+            base = starts[group]
+            for r in range(counts[group]):
+                outputs[base + r, column] = source[r]
+
+    return scatter

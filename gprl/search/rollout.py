@@ -11,7 +11,9 @@ added in one go. The live rollouts form a dense block (policies x start states) 
 shrinks as start states and policies finish; inside it only rows not yet absorbed are
 stepped. NaN or infinity in an action or in the model's response marks the policy
 invalid and stops its rows; :class:`~gprl.search.fitness.ModelReturn` turns the returns
-into fitness.
+into fitness. On the CPU in float32, with compiled tree programs, the live rows are stored
+policy by policy instead of as a masked block (:mod:`gprl.search.segment_rollout`): the same
+numbers, without work on finished rows.
 
 A policy given a fitness it must beat (a local-search copy must beat its original) stops
 as soon as it provably cannot: when no step rewards more than ``max_reward``, the return
@@ -34,6 +36,7 @@ import torch
 from gprl.search import step_kernels
 from gprl.search.inputs import InputColumns
 from gprl.search.interpreter import CompiledPopulation, compile_population
+from gprl.search.segment_rollout import run_segments, supports_segments
 from gprl.threads import rollout_threads
 
 if TYPE_CHECKING:
@@ -89,6 +92,9 @@ class PopulationRollout:
         self._compiled_bookkeeping = (compact and device.type == "cpu" and dtype == torch.float32
                                       and step_kernels.available())
         self._action_bounds = (self._action_low.cpu().numpy(), self._action_high.cpu().numpy())
+        #: store live rows policy by policy (:mod:`gprl.search.segment_rollout`) where the
+        #: policies can act on segments; False keeps the dense block (same results).
+        self.segments = True
         discounts = gamma ** np.arange(horizon, dtype=np.float64)
         self._discounts = discounts.tolist()
         # tail[t]: discount mass of the steps after t, earned by a frozen rollout's repeated reward.
@@ -121,6 +127,11 @@ class PopulationRollout:
     def _run(self, population: ActionSource, n_policies: int,
              pruning: Pruning | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         n_start = len(self.start_states)
+        prune = pruning is not None and self.max_reward is not None and self.compact and bool(
+            np.isfinite(pruning.must_beat).any())
+        if self._compiled_bookkeeping and self.segments and supports_segments(population):
+            returns, invalid, pruned = run_segments(self, population, n_policies, pruning, prune)
+            return returns.view(n_policies, n_start).sum(1).numpy(), invalid.numpy(), pruned.numpy()
         block = _Block.start(self.start_states, n_policies)
         rollout = _RolloutState(
             returns=torch.zeros(n_policies * n_start, dtype=torch.float64, device=self.device),
@@ -128,8 +139,6 @@ class PopulationRollout:
             done=None if self.compact else torch.zeros(n_policies * n_start, dtype=torch.bool, device=self.device),
         )
         pruned = torch.zeros(n_policies, dtype=torch.bool, device=self.device)
-        prune = pruning is not None and self.max_reward is not None and self.compact and bool(
-            np.isfinite(pruning.must_beat).any())
         for step in range(self.horizon):
             self._advance(block, population, step, rollout)
             if prune and step + 1 < self.horizon:
@@ -146,18 +155,30 @@ class PopulationRollout:
     def _prune(self, block: _Block, rollout: _RolloutState, pruned: torch.Tensor, pruning: Pruning,
                step: int, n_start: int) -> None:
         """Stop the policies whose best possible final fitness is at most what they must beat."""
-        n_policies = len(pruned)
-        bound = rollout.returns.view(n_policies, n_start).sum(1)
-        if self.max_reward != 0:  # every live row may still earn max_reward on each later step
-            live = torch.zeros(n_policies, dtype=torch.float64, device=self.device)
+        live = torch.zeros(len(pruned), dtype=torch.float64, device=self.device)
+        if self.max_reward != 0:
             live.index_add_(0, block.policy_ids, block.active.sum(1).to(torch.float64))
+        if self._mark_hopeless(rollout.returns, live, pruned, rollout.invalid, pruning, step):
+            block.active &= ~pruned[block.policy_ids].unsqueeze(1)
+
+    def _mark_hopeless(self, returns: torch.Tensor, live: torch.Tensor, pruned: torch.Tensor, invalid: torch.Tensor,
+                       pruning: Pruning, step: int) -> bool:
+        """Mark (in ``pruned``) the policies that provably cannot beat their target; whether any new.
+
+        Args:
+            returns: per (policy, start state) row, booked so far; live: live rows per policy.
+        """
+        n_policies = len(pruned)
+        bound = returns.view(n_policies, -1).sum(1)
+        if self.max_reward != 0:  # every live row may still earn max_reward on each later step
             bound = bound + live * (self.max_reward * self._tails[step])
         hopeless = torch.as_tensor(pruning.fitness_of(bound.cpu().numpy()) <= pruning.must_beat, device=self.device)
-        hopeless &= ~pruned & ~rollout.invalid
-        if bool(hopeless.any()):
-            pruned |= hopeless
-            block.active &= ~pruned[block.policy_ids].unsqueeze(1)
-            self.stats.n_pruned += int(hopeless.sum())
+        hopeless &= ~pruned & ~invalid
+        if not bool(hopeless.any()):
+            return False
+        pruned |= hopeless
+        self.stats.n_pruned += int(hopeless.sum())
+        return True
 
     def _compile(self, policies: list[list[Any]]) -> CompiledPopulation:
         started = time.perf_counter()

@@ -1,0 +1,198 @@
+"""Rollouts over live rows only, stored policy by policy (CPU, float32, compiled programs).
+
+:class:`~gprl.search.rollout.PopulationRollout` keeps a dense block, policies x start states,
+and masks the rows that have finished. In a late cart-pole generation at the paper's scale
+a third of the block is masked (policies fail from different start states at different
+steps), yet the interpreter runs every program on every column of its slab, and each step
+gathers the live rows for the world model and scatters them back. Here only live rows are
+stored: one contiguous *segment* per policy, in start-state order. Each step
+
+1. the programs run on their own policy's segment only
+   (:meth:`~gprl.search.programs.TreePrograms.evaluate_segments`), writing the actions in
+   the rows' order, which is already the world model's input order;
+2. :func:`clip_actions` zeroes non-finite actions (marking their rows bad) and clips;
+3. the world model steps every stored row; no gather;
+4. :func:`book_segments` books rewards and frozen tails into the returns, exactly as
+   :func:`gprl.search.step_kernels.book_step` does, and marks policies with a bad row invalid;
+5. :func:`compact_segments` keeps the rows that go on, in order, and the segments shrink.
+
+Every per-row number is computed by the same operation as in the dense block (the world
+model and the programs treat rows independently), returns accumulate per (policy, start
+state) in step order, and the returns are summed by the same torch call, so fitness values
+are bit-for-bit those of the dense path; a test holds the two against each other.
+"""
+
+from __future__ import annotations
+
+import time
+from functools import lru_cache
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import torch
+
+if TYPE_CHECKING:
+    from gprl.search.rollout import PopulationRollout, Pruning
+
+
+def supports_segments(population: Any) -> bool:
+    """Whether a batch of policies can act on per-policy segments (compiled tree programs can)."""
+    return callable(getattr(population, "evaluate_segments", None))
+
+
+def run_segments(rollout: PopulationRollout, population: Any, n_policies: int,
+                 pruning: Pruning | None, prune: bool) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Roll ``n_policies`` policies out from ``rollout.start_states``; the dense path's results.
+
+    Returns:
+        Returns per (policy, start state) row (float64 tensor), invalid and pruned flags per policy.
+    """
+    stats = rollout.stats
+    start_states = rollout.start_states
+    n_start, state_shape = len(start_states), tuple(start_states.shape[1:])
+    n_values = int(np.prod(state_shape, dtype=np.int64))
+    states = np.tile(start_states.reshape(n_start, n_values).cpu().numpy(), (n_policies, 1))
+    global_rows = np.arange(n_policies * n_start, dtype=np.int64)
+    starts = np.arange(n_policies, dtype=np.int64) * n_start
+    counts = np.full(n_policies, n_start, dtype=np.int64)
+    policies = np.arange(n_policies, dtype=np.int64)  # group (slab of the population) -> policy
+    returns = torch.zeros(n_policies * n_start, dtype=torch.float64)
+    invalid = torch.zeros(n_policies, dtype=torch.bool)
+    pruned = torch.zeros(n_policies, dtype=torch.bool)
+    low, high = (bound.astype(np.float32) for bound in rollout._action_bounds)
+    for step in range(rollout.horizon):
+        n_live = len(global_rows)
+        rows = torch.from_numpy(states)
+        started = time.perf_counter()
+        actions = population.evaluate_segments(rollout.inputs(rows.view(1, n_live, *state_shape))[0], starts, counts)
+        stats.seconds_interpreter += time.perf_counter() - started
+        bad = _clip_kernel()(actions, low, high)
+        next_states, rewards, terminals = rollout._step(rows.view(n_live, *state_shape), torch.from_numpy(actions))
+        next_values = next_states.reshape(n_live, n_values).contiguous().numpy()
+        keep = np.empty(n_live, dtype=np.bool_)
+        alive = _book_kernel()(next_values, rewards.contiguous().numpy(), terminals.contiguous().numpy(), bad,
+                               global_rows, starts, counts, policies, returns.numpy(), invalid.numpy(),
+                               np.float64(rollout._discounts[step]), np.float64(rollout._tails[step]), keep)
+        if prune and step + 1 < rollout.horizon:
+            live = torch.zeros(n_policies, dtype=torch.float64)
+            live[torch.from_numpy(policies)] = torch.from_numpy(alive).to(torch.float64)
+            if rollout._mark_hopeless(returns, live, pruned, invalid, pruning, step):
+                alive = _drop_kernel()(pruned.numpy(), policies, starts, counts, keep, alive)
+        if not alive.any():
+            break
+        new_starts = np.zeros(len(alive), dtype=np.int64)
+        np.cumsum(alive[:-1], out=new_starts[1:])
+        states, global_rows = _compact_kernel()(next_values, global_rows, keep, starts, counts, new_starts,
+                                                int(alive.sum()))
+        starts, counts = new_starts, alive
+        if np.count_nonzero(counts) <= 0.75 * len(counts):  # cheap: no tree is parsed again
+            started = time.perf_counter()
+            kept = np.flatnonzero(counts)
+            population = population.subset(kept)
+            starts, counts, policies = starts[kept], counts[kept], policies[kept]
+            stats.seconds_compile += time.perf_counter() - started
+    return returns, invalid, pruned
+
+
+@lru_cache(maxsize=None)
+def _clip_kernel() -> Any:
+    from numba import njit, prange
+
+    @njit(parallel=True, cache=True, nogil=True)
+    def clip(actions, low, high):
+        """Zero a row's actions if any is not finite (the row is bad), then clip; in place."""
+        n_rows, n_actions = actions.shape
+        bad = np.zeros(n_rows, dtype=np.bool_)
+        for row in prange(n_rows):
+            finite = True
+            for k in range(n_actions):
+                if not np.isfinite(actions[row, k]):
+                    finite = False
+            bad[row] = not finite
+            for k in range(n_actions):
+                value = actions[row, k] if finite else np.float32(0.0)
+                actions[row, k] = min(max(value, low[k]), high[k])
+        return bad
+
+    return clip
+
+
+@lru_cache(maxsize=None)
+def _book_kernel() -> Any:
+    from numba import njit, prange
+
+    @njit(parallel=True, cache=True, nogil=True)
+    def book(next_states, rewards, terminals, bad, global_rows, starts, counts, policies, returns, invalid,
+             discount, tail, keep):
+        """Book one step per segment; ``keep`` the rows that go on; their number per segment."""
+        n_values = next_states.shape[1]
+        alive = np.zeros(starts.shape[0], dtype=np.int64)
+        for group in prange(starts.shape[0]):  # a segment books into its own policy's returns: no races
+            first, stop = starts[group], starts[group] + counts[group]
+            group_bad = False
+            n_alive = 0
+            for row in range(first, stop):
+                reward = rewards[row]
+                finite = bool(np.isfinite(reward))
+                for k in range(n_values):
+                    if not np.isfinite(next_states[row, k]):
+                        finite = False
+                if not finite:
+                    bad[row] = True
+                    reward = 0.0
+                target = global_rows[row]
+                returns[target] += np.float64(reward) * discount
+                if terminals[row]:
+                    returns[target] += np.float64(reward) * tail
+                keep[row] = not terminals[row]
+                n_alive += 1 if keep[row] else 0
+                group_bad = group_bad or bad[row]
+            if group_bad:
+                invalid[policies[group]] = True
+                for row in range(first, stop):
+                    keep[row] = False
+                n_alive = 0
+            alive[group] = n_alive
+        return alive
+
+    return book
+
+
+@lru_cache(maxsize=None)
+def _drop_kernel() -> Any:
+    from numba import njit
+
+    @njit(cache=True, nogil=True)
+    def drop(pruned, policies, starts, counts, keep, alive):
+        """Stop every row of the pruned policies."""
+        for group in range(starts.shape[0]):
+            if pruned[policies[group]] and alive[group]:
+                for row in range(starts[group], starts[group] + counts[group]):
+                    keep[row] = False
+                alive[group] = 0
+        return alive
+
+    return drop
+
+
+@lru_cache(maxsize=None)
+def _compact_kernel() -> Any:
+    from numba import njit, prange
+
+    @njit(parallel=True, cache=True, nogil=True)
+    def compact(next_states, global_rows, keep, starts, counts, new_starts, n_kept):
+        """The kept rows' states and result rows, segment by segment, in order."""
+        n_values = next_states.shape[1]
+        states = np.empty((n_kept, n_values), dtype=np.float32)
+        rows = np.empty(n_kept, dtype=np.int64)
+        for group in prange(starts.shape[0]):
+            out = new_starts[group]
+            for row in range(starts[group], starts[group] + counts[group]):
+                if keep[row]:
+                    for k in range(n_values):
+                        states[out, k] = next_states[row, k]
+                    rows[out] = global_rows[row]
+                    out += 1
+        return states, rows
+
+    return compact
