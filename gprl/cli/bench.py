@@ -1,6 +1,6 @@
 """``gprl bench``: how fast is the search loop, measured, in JSON lines.
 
-Three records, all from one run on this machine so that their ratios mean something:
+Records, all from one run on this machine so that their ratios mean something:
 
 * ``model_step``: rows/s of one CPB world-model step at 10⁶ rows, with the machine's
   float32 matmul GFLOP/s and the fraction of it the model reaches;
@@ -15,7 +15,11 @@ Three records, all from one run on this machine so that their ratios mean someth
 * ``paper_generation`` (CPB and MC) and ``under_load``: late-generation paper
   generations with the paper's local search, idle and beside a busy process
   (:mod:`gprl.cli.bench_paper`);
-* ``fitness_cache``: the share of requested evaluations the cache answered.
+* ``fitness_cache``: the share of requested evaluations the cache answered;
+* ``ib_paper_generation``: an IB generation at Table 2's scale on the rolling model, beside
+  the model step's FLOP floor (:mod:`gprl.cli.bench_ib`).
+
+``gprl bench --only paper,ib`` measures some groups only (:data:`GROUPS`).
 """
 
 from __future__ import annotations
@@ -41,8 +45,39 @@ CART_POLE = "gprl/CartPole-v0"
 LQR_GAIN = (8.3385, 2.1954, 0.7370, 1.2783)
 
 
-def run_benchmarks(*, quick: bool = False, n_generations: int = 3, seed: int = 0) -> Iterator[dict[str, Any]]:
-    """Yield the benchmark records one by one (each is printed as soon as it is measured)."""
+#: the record groups, measured in this order; ``gprl bench --only`` names some of them
+GROUPS = {
+    "model": ("model_step", "kernel_backends"),
+    "generation": ("generation", "balancing_population", "fitness_cache"),
+    "paper": ("paper_generation", "under_load"),
+    "ib": ("ib_paper_generation",),
+}
+
+
+def run_benchmarks(*, quick: bool = False, n_generations: int = 3, seed: int = 0,
+                   only: tuple[str, ...] | None = None) -> Iterator[dict[str, Any]]:
+    """Yield the benchmark records one by one (each is printed as soon as it is measured).
+
+    Args:
+        only: record groups (keys of :data:`GROUPS`) to measure; None for all.
+    """
+    unknown = sorted(set(only or ()) - set(GROUPS))
+    if unknown:
+        raise ValueError(f"unknown benchmark group(s) {', '.join(unknown)}; choose from {', '.join(GROUPS)}.")
+    wanted = set(only or GROUPS)
+    if wanted & {"model", "generation"}:
+        yield from _cart_pole_records(quick=quick, n_generations=n_generations, seed=seed, wanted=wanted)
+    if "paper" in wanted:
+        yield from late_generation_records(quick=quick, seed=seed)
+    if "ib" in wanted:
+        from gprl.cli.bench_ib import ib_late_run, ib_paper_generation_record
+
+        run = ib_late_run(quick=quick, seed=seed)
+        yield {**ib_paper_generation_record(run, n_generations=1), **_machine()}
+
+
+def _cart_pole_records(*, quick: bool, n_generations: int, seed: int, wanted: set[str]) -> Iterator[dict[str, Any]]:
+    """``model_step`` and ``kernel_backends``; ``generation``, ``balancing_population`` and ``fitness_cache``."""
     from gprl.models.mlp import MLPWorldModel
 
     sizes = _sizes(quick)
@@ -50,16 +85,10 @@ def run_benchmarks(*, quick: bool = False, n_generations: int = 3, seed: int = 0
     started = time.perf_counter()
     model = MLPWorldModel(seed=seed, **({"max_epochs": 20} if quick else {})).fit(data)
     fit_seconds = time.perf_counter() - started
-    peak = matmul_gflops()
-    yield {
-        "record": "model_step",
-        **bench_model_step(model, n_rows=sizes["model_rows"]),
-        "benchmark": CART_POLE,
-        "fit_seconds": fit_seconds,
-        "machine_matmul_gflops": peak,
-        **_machine(),
-    }
-    yield {"record": "kernel_backends", **compare_kernel_backends(model, sizes["model_rows"]), **_machine()}
+    if "model" in wanted:
+        yield from _model_records(model, sizes, fit_seconds)
+    if "generation" not in wanted:
+        return
     generation, search = _time_generations(model, data, sizes, n_generations, seed)
     naive = _time_naive_deap(model, search, sizes)
     per_generation = generation["seconds_per_generation"]
@@ -74,7 +103,6 @@ def run_benchmarks(*, quick: bool = False, n_generations: int = 3, seed: int = 0
         **_machine(),
     }
     yield {"record": "balancing_population", **_time_balancing(model, search, sizes, seed), **_machine()}
-    yield from late_generation_records(quick=quick, seed=seed)
     stats = search.fitness_stats_
     requested = stats.n_cache_hits + stats.n_evaluations + stats.n_duplicates
     yield {
@@ -85,6 +113,20 @@ def run_benchmarks(*, quick: bool = False, n_generations: int = 3, seed: int = 0
         "n_evaluations": stats.n_evaluations,
         "hit_rate": (stats.n_cache_hits + stats.n_duplicates) / requested if requested else 0.0,
     }
+
+
+def _model_records(model: Any, sizes: dict[str, Any], fit_seconds: float) -> Iterator[dict[str, Any]]:
+    """The CPB world model's step: rows/s against the matmul peak, and both kernel backends."""
+    peak = matmul_gflops()
+    yield {
+        "record": "model_step",
+        **bench_model_step(model, n_rows=sizes["model_rows"]),
+        "benchmark": CART_POLE,
+        "fit_seconds": fit_seconds,
+        "machine_matmul_gflops": peak,
+        **_machine(),
+    }
+    yield {"record": "kernel_backends", **compare_kernel_backends(model, sizes["model_rows"]), **_machine()}
 
 
 def late_generation_records(*, quick: bool, seed: int) -> Iterator[dict[str, Any]]:

@@ -149,7 +149,7 @@ def bench(arguments: argparse.Namespace) -> int:
     from gprl.cli.bench import run_benchmarks
 
     options = {"n_generations": arguments.generations} if arguments.generations is not None else {}
-    for record in run_benchmarks(quick=arguments.quick, seed=arguments.seed, **options):
+    for record in run_benchmarks(quick=arguments.quick, seed=arguments.seed, only=arguments.only, **options):
         print(json.dumps(record), flush=True)
     return 0
 

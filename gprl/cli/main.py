@@ -141,7 +141,21 @@ def _add_bench(commands: argparse._SubParsersAction, handlers: object) -> None:
     bench.add_argument("--generations", type=int, default=None, help=f"generations timed (default: {_default('gprl.cli.bench:run_benchmarks', 'n_generations')})")
     seed = _default("gprl.cli.bench:run_benchmarks", "seed")
     bench.add_argument("--seed", type=int, default=seed, help=f"seeds data, model and search (default: {seed})")
+    bench.add_argument("--only", type=_bench_groups, default=None, metavar="GROUP,...",
+                       help="measure only these record groups: model, generation, paper, ib (default: all)")
     bench.set_defaults(handler=handlers.bench)
+
+
+def _bench_groups(text: str) -> tuple[str, ...]:
+    """``--only``'s comma-separated record groups, each one ``gprl bench`` knows."""
+    from gprl.cli.bench import GROUPS
+
+    groups = tuple(part.strip() for part in text.split(",") if part.strip())
+    unknown = [group for group in groups if group not in GROUPS]
+    if unknown or not groups:
+        raise argparse.ArgumentTypeError(f"unknown record group(s) {', '.join(unknown) or '(none given)'}; "
+                                         f"choose from {', '.join(GROUPS)}")
+    return groups
 
 
 def _add_reproduce(commands: argparse._SubParsersAction, handlers: object) -> None:

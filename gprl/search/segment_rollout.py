@@ -80,6 +80,9 @@ def run_segments(rollout: PopulationRollout, population: Any, n_policies: int,
                 alive = _drop_kernel()(pruned.numpy(), policies, starts, counts, keep, alive)
         if not alive.any():
             break
+        if np.array_equal(alive, counts):  # nothing finished (the IB never does): a plain copy
+            states = next_values.copy()  # the model may hand out a buffer it writes again next step
+            continue
         new_starts = np.zeros(len(alive), dtype=np.int64)
         np.cumsum(alive[:-1], out=new_starts[1:])
         states, global_rows = _compact_kernel()(next_values, global_rows, keep, starts, counts, new_starts,

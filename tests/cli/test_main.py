@@ -187,13 +187,13 @@ def test_any_gymnasium_env_end_to_end_collect_fit_run_evaluate(tmp_path, capsys)
 
 
 def test_bench_quick_prints_one_json_record_per_measurement(capsys):
-    assert main(["bench", "--quick", "--generations", "1"]) == 0
+    assert main(["bench", "--quick", "--generations", "1", "--only", "model,generation,paper"]) == 0
     records = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
     assert [r["record"] for r in records] == [
-        "model_step", "kernel_backends", "generation", "balancing_population", "paper_generation",
-        "paper_generation", "under_load", "fitness_cache",
+        "model_step", "kernel_backends", "generation", "balancing_population", "fitness_cache", "paper_generation",
+        "paper_generation", "under_load",
     ]
-    step, backends, generation, _, cart_pole, mountain_car, load, cache = records
+    step, backends, generation, _, cache, cart_pole, mountain_car, load = records
     for paper in (cart_pole, mountain_car):  # the field names other tools read
         assert paper["seconds_per_generation"] > 0 and paper["speedup_vs_naive_deap"] > 1
         assert paper["evaluations_per_generation"] > 0 and paper["rows_per_generation"] > 0
@@ -204,6 +204,23 @@ def test_bench_quick_prints_one_json_record_per_measurement(capsys):
     assert step["kernel_backend"] == backends["default_backend"] == "compiled"
     assert backends["compiled_seconds_per_step"] > 0 and backends["torch_seconds_per_step"] > 0
     assert generation["speedup_vs_naive_deap"] > 1 and 0 <= cache["hit_rate"] <= 1
+
+
+def test_bench_ib_record_states_the_flop_floor_beside_the_generation_time(capsys):
+    assert main(["bench", "--quick", "--only", "ib"]) == 0
+    (record,) = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert record["record"] == "ib_paper_generation" and record["model"].startswith("RollingWorldModel")
+    for field in ("seconds_per_generation", "evaluations_per_generation", "rows_per_generation"):
+        assert record[field] > 0  # the names other tools read
+    assert record["rows_per_generation"] == record["evaluations_per_generation"] * record["n_start_states"] * 100
+    assert 0 < record["flop_floor_seconds_per_generation"] < record["model_seconds_per_generation"]
+
+
+def test_bench_refuses_an_unknown_record_group(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["bench", "--only", "paper,speed"])
+    assert exit_info.value.code == 2
+    assert "unknown record group(s) speed; choose from model, generation, paper, ib" in capsys.readouterr().err
 
 
 def test_baseline_trains_the_nn_policy_in_a_run_directory(tmp_path, capsys):
