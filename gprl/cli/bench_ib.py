@@ -70,7 +70,7 @@ def ib_paper_generation_record(run: Any, *, n_generations: int) -> dict[str, Any
     peak = matmul_gflops()
     flops = rolling_model_flops_per_row(run.model)
     rows_per_generation = statistics.median(rows)
-    spent = {key: round(value - started[key], 4) for key, value in stats.as_dict().items() if key.startswith("seconds")}
+    spent = {key: value - started[key] for key, value in stats.as_dict().items() if key.startswith("seconds")}
     return {
         "record": "ib_paper_generation",
         "benchmark": IB,
@@ -89,5 +89,5 @@ def ib_paper_generation_record(run: Any, *, n_generations: int) -> dict[str, Any
         "flop_floor_seconds_per_generation": rows_per_generation * flops / (peak * 1e9),
         "model_seconds_per_generation": spent["seconds_model"] / n_generations,
         "target_seconds_per_generation": TARGET_SECONDS,
-        "fitness_seconds": spent,  # where the timed generations' fitness time went (their sum)
+        "fitness_seconds": {key: round(value, 4) for key, value in spent.items()},  # their sum
     }

@@ -92,10 +92,25 @@ def paper_generation_record(run: Any, *, evolved_generations: int, n_generations
         "naive_deap_sample": {key: naive[key] for key in ("individuals", "start_states", "seconds")},
         "speedup_vs_naive_deap": naive_per_generation / per_generation,
         "target_seconds_per_generation": TARGET_SECONDS.get(benchmark),
+        **model_floor(run.model, statistics.median(rows), (stats.seconds_model - started["seconds_model"]) / n_generations),
         # where the timed generations' fitness time went (their sum, not per generation)
         "fitness_seconds": {key: round(value - started[key], 4) for key, value in stats.as_dict().items()
                             if key.startswith("seconds")},
     }
+
+
+def model_floor(model: Any, rows_per_generation: float, model_seconds: float) -> dict[str, Any]:
+    """The model step's share of a generation beside its FLOP floor: the rows stepped times the
+    nets' multiply-adds per row at the machine's float32 matmul rate, measured now."""
+    from gprl.cli.timers import matmul_gflops
+
+    flops = getattr(model, "flops_per_row", None)
+    if flops is None:
+        return {"model_seconds_per_generation": model_seconds}
+    peak = matmul_gflops()
+    return {"model_flops_per_row": int(flops), "machine_matmul_gflops": peak,
+            "flop_floor_seconds_per_generation": rows_per_generation * flops / (peak * 1e9),
+            "model_seconds_per_generation": model_seconds}
 
 
 def under_load_record(run: Any, *, rounds: int = 2) -> dict[str, Any]:

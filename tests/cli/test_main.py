@@ -197,6 +197,7 @@ def test_bench_quick_prints_one_json_record_per_measurement(capsys):
     for paper in (cart_pole, mountain_car):  # the field names other tools read
         assert paper["seconds_per_generation"] > 0 and paper["speedup_vs_naive_deap"] > 1
         assert paper["evaluations_per_generation"] > 0 and paper["rows_per_generation"] > 0
+        assert 0 < paper["flop_floor_seconds_per_generation"] < paper["model_seconds_per_generation"]
     assert [cart_pole["benchmark"], mountain_car["benchmark"]] == ["gprl/CartPole-v0", "gprl/MountainCar-v0"]
     assert load["idle_seconds"] > 0 and load["loaded_seconds"] > 0
     assert load["ratio"] == load["loaded_seconds"] / load["idle_seconds"]
