@@ -151,13 +151,20 @@ _TABLE: dict[tuple[str, str], dict[str, Any]] = {
     ("gprl/IndustrialBenchmark-v0", "smoke"): {"n_transitions": 3000, "max_epochs": 2, "population_size": 10,
                                                "n_generations": 1, "n_start_states": 10, "start_states": "data",
                                                "n_eval_start_states": 3, "world_model": "recurrent"},
-    ("gprl/IndustrialBenchmark-v0", "quick"): {"population_size": 30, "n_generations": 5, "n_start_states": 50,
-                                               "start_states": "data", "n_eval_start_states": 10,
-                                               "n_transitions": 20_000, "world_model": "recurrent"},
-    # Table 2: IB 1,000/1,000/100.
+    # [RECON] quick IB: the rolling model needs 100,000 transitions (on 20,000 the search exploits
+    # it: model returns above the plant's, real costs above the zero action's), and a constant
+    # at 30 % of the float leaves (not 1/181) finds set-point terms (results/issue-8/ib-searches).
+    ("gprl/IndustrialBenchmark-v0", "quick"): {"population_size": 100, "n_generations": 30, "n_start_states": 50,
+                                               "start_states": "data", "n_eval_start_states": 50,
+                                               "n_transitions": 100_000, "world_model": "rolling",
+                                               "constant_probability": 0.3},
+    # Table 2: IB 1,000/1,000/100. [RECON] on the rolling model: the windowed one re-reads its
+    # 30-step window every step (~17x the cost per row), which at 10^8 rows per generation
+    # would make Table 2's 1,000 generations weeks here; pass --world-model recurrent for it.
     ("gprl/IndustrialBenchmark-v0", "paper"): {"population_size": 1000, "n_generations": 1000,
                                                "n_start_states": 100, "start_states": "data",
-                                               "n_eval_start_states": 100, "world_model": "recurrent"},
+                                               "n_eval_start_states": 100, "world_model": "rolling",
+                                               "constant_probability": 0.3},
 }
 
 # Any other gymnasium env: start states from the data (gprl cannot sample its start distribution).
