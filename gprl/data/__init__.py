@@ -5,6 +5,8 @@
 * :mod:`gprl.data.validation`: the checks every table passes, with errors that name the
   column and row;
 * :mod:`gprl.data.io`: CSV (with a ``.meta.json`` sidecar) and Parquet files;
+* :mod:`gprl.data.columns` and :mod:`gprl.data.benchmark_check`: tables from other tools
+  (a :class:`ColumnLayout` selects their columns) and data checked against their benchmark;
 * :mod:`gprl.data.collect` and :mod:`gprl.data.protocols`: random-action data from a
   benchmark, following the paper's protocols;
 * :mod:`gprl.data.start_states`: the one start-state sampler of the search and the
@@ -14,6 +16,7 @@
 from __future__ import annotations
 
 from gprl.data.collect import IB_SETPOINTS, collect_transitions
+from gprl.data.columns import ColumnLayout
 from gprl.data.io import FORMAT_NAME, FORMAT_VERSION
 from gprl.data.protocols import ACTION_PROCESSES
 from gprl.data.start_states import START_STATE_PROTOCOLS, sample_start_states
@@ -21,6 +24,7 @@ from gprl.data.transitions import Transitions
 
 __all__ = [
     "ACTION_PROCESSES",
+    "ColumnLayout",
     "FORMAT_NAME",
     "FORMAT_VERSION",
     "IB_SETPOINTS",

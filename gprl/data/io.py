@@ -12,9 +12,11 @@ file cannot make gprl run code (see :mod:`gprl.envs.registry`).
 
 from __future__ import annotations
 
+import csv
 import json
 import logging
 import os
+from collections import Counter
 from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -74,10 +76,9 @@ def read_table(path: str | os.PathLike[str]) -> tuple[pd.DataFrame, dict[str, An
 
 
 def merged_metadata(stored: Mapping[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
-    """Stored metadata with the caller's non-``None`` overrides on top; ``history`` defaults to 0."""
-    arguments = {**stored, **{key: value for key, value in overrides.items() if value is not None}}
-    arguments.setdefault("history", 0)
-    return arguments
+    """Stored metadata with the caller's non-``None`` overrides on top (``Transitions.from_frame``
+    gives what neither sets its default: the benchmark's, else the data's)."""
+    return {**stored, **{key: value for key, value in overrides.items() if value is not None}}
 
 
 def file_format(path: Path) -> str:
@@ -101,6 +102,7 @@ def _read_csv(path: Path) -> tuple[pd.DataFrame, dict[str, Any]]:
         frame = pd.read_csv(path)  # pandas >= 3 parses floats exactly (round trip)
     except pd.errors.EmptyDataError as error:
         raise ValueError(f"transitions file {path} is empty; expected a header and rows.") from error
+    _check_unique_header(path, frame.columns)
     sidecar = sidecar_path(path)
     stored = validation.parse_metadata(sidecar.read_text(), sidecar) if sidecar.exists() else {}
     return frame, stored
@@ -111,9 +113,34 @@ def _read_parquet(path: Path) -> tuple[pd.DataFrame, dict[str, Any]]:
     import pyarrow.parquet as pq
 
     try:
+        names = pq.read_schema(path).names
+    except pa.ArrowInvalid as error:
+        raise ValueError(f"{path} is not a readable Parquet file: {error}") from error
+    _check_unique(path, [str(name) for name in names])  # before pyarrow's own, longer refusal
+    try:
         table = pq.read_table(path)
     except pa.ArrowInvalid as error:
         raise ValueError(f"{path} is not a readable Parquet file: {error}") from error
     text = (table.schema.metadata or {}).get(PARQUET_METADATA_KEY)
     stored = validation.parse_metadata(text.decode(), path) if text is not None else {}
     return table.to_pandas(), stored
+
+
+def _check_unique_header(path: Path, columns: pd.Index) -> None:
+    """pandas renames a repeated CSV header ``x`` to ``x.1``; read the header itself to refuse it."""
+    if not any("." in str(column) for column in columns):
+        return  # no name that pandas could have made up
+    with open(path, newline="", encoding="utf-8", errors="replace") as handle:
+        header = next(csv.reader(handle), [])
+    _check_unique(path, header)
+
+
+def _check_unique(path: Path, names: list[str]) -> None:
+    counts = Counter(names)
+    repeated = [name for name, count in counts.items() if count > 1]
+    if repeated:
+        name = repeated[0]
+        positions = [index for index, column in enumerate(names) if column == name]
+        raise ValueError(f"{path} has {counts[name]} columns named {name[:80]!r} (columns "
+                         f"{', '.join(str(i) for i in positions[:4])}, counted from 0); rename them so that "
+                         "each name is unique.")

@@ -50,6 +50,9 @@ import pandas as pd
 
 from gprl.data import io as data_io
 from gprl.data import validation
+from gprl.data.benchmark_check import known_entry, match_benchmark
+from gprl.data.columns import ColumnLayout, select_columns
+from gprl.limits import check_limit
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -99,39 +102,53 @@ class Transitions:
         cls,
         frame: pd.DataFrame,
         *,
+        columns: ColumnLayout | Mapping[str, Any] | None = None,
         state_names: Sequence[str] | None = None,
         action_names: Sequence[str] | None = None,
         action_low: Sequence[float] | None = None,
         action_high: Sequence[float] | None = None,
         benchmark: str | None = None,
         env_kwargs: Mapping[str, Any] | None = None,
-        history: int = 0,
+        history: int | None = None,
     ) -> Transitions:
-        """Validate and convert any table with the schema's columns (in any order).
+        """Validate and convert a table with the schema's columns (in any order), or any
+        table whose columns ``columns`` selects (:class:`~gprl.data.columns.ColumnLayout`).
 
-        Names default to those of the ``state_*`` and ``action_*`` columns; action bounds
-        default to the data's range, with a warning, because the true bounds matter for
-        policy search and cannot be known from samples.
+        Names default to those of the ``state_*`` and ``action_*`` columns (or of the selected
+        columns). A ``benchmark`` this process knows is checked: the data must have its state
+        and action names (they are put in its order), and it supplies the action bounds and
+        ``history`` not given. Otherwise action bounds default to the data's range, with a
+        warning, because the true bounds matter for policy search and cannot be known from
+        samples; ``history`` defaults to 0.
         """
-        if state_names is None or action_names is None:
-            inferred_states, inferred_actions = validation.infer_names(frame.columns)
-            state_names = inferred_states if state_names is None else state_names
-            action_names = inferred_actions if action_names is None else action_names
-        state_names = validation.check_names("state_names", state_names)
-        action_names = validation.check_names("action_names", action_names)
-        canonical = validation.coerce_frame(frame, state_names, action_names)
+        layout = ColumnLayout.of(columns)
+        labels: dict[str, str] | None = None
+        if layout is not None:
+            selection = select_columns(frame, layout, state_names, action_names)
+            canonical, state_names, action_names = selection.frame, selection.state_names, selection.action_names
+            labels = selection.labels
+        else:
+            if state_names is None or action_names is None:
+                inferred_states, inferred_actions = validation.infer_names(frame.columns)
+                state_names = inferred_states if state_names is None else state_names
+                action_names = inferred_actions if action_names is None else action_names
+            state_names = validation.check_names("state_names", state_names)
+            action_names = validation.check_names("action_names", action_names)
+            check_limit("variables", len(state_names), "the number of state variables")
+            check_limit("actions", len(action_names), "the number of actions")
+            canonical = validation.coerce_frame(frame, state_names, action_names)
+        entry = known_entry(benchmark)
+        if entry is not None:
+            match = match_benchmark(entry, state_names, action_names)
+            state_names, action_names, benchmark = match.state_names, match.action_names, match.benchmark
+            canonical = canonical[validation.expected_columns(state_names, action_names)]
+            action_low = match.action_low if action_low is None else action_low
+            action_high = match.action_high if action_high is None else action_high
+            history = match.history if history is None else history
         if action_low is None or action_high is None:
-            actions = canonical[validation.action_columns(action_names)].to_numpy()
-            for column in validation.action_columns(action_names):
-                validation.check_finite(canonical[column].to_numpy(), column)
-            warnings.warn(
-                "action bounds were not given, so they are taken from the data's range "
-                f"(low={actions.min(axis=0).tolist()}, high={actions.max(axis=0).tolist()}); "
-                "pass action_low=... and action_high=... to set the true bounds.",
-                stacklevel=2,
-            )
-            action_low = actions.min(axis=0).tolist() if action_low is None else action_low
-            action_high = actions.max(axis=0).tolist() if action_high is None else action_high
+            action_low, action_high = _bounds_from_data(canonical, action_names, action_low, action_high, labels)
+        if labels is not None:  # checked here too, so that a broken chain names the file's columns
+            validation.validate_frame(canonical, state_names, action_names, labels)
         return cls(
             frame=canonical,
             state_names=state_names,
@@ -140,7 +157,7 @@ class Transitions:
             action_high=tuple(action_high),
             benchmark=benchmark,
             env_kwargs=dict(env_kwargs or {}),
-            history=history,
+            history=0 if history is None else history,
         )
 
     # ----------------------------------------------------------------- accessors
@@ -338,19 +355,22 @@ class Transitions:
         benchmark: str | None = None,
         env_kwargs: Mapping[str, Any] | None = None,
         history: int | None = None,
+        columns: ColumnLayout | Mapping[str, Any] | None = None,
     ) -> Transitions:
         """Read a ``.csv`` or ``.parquet`` file and validate it.
 
         Stored metadata (Parquet schema metadata or the CSV sidecar) is used where present;
         keyword arguments override it, and supply it for files written by other tools. Without
-        either, names come from the ``state_*``/``action_*`` columns and action bounds from
-        the data (with a warning).
+        either, names come from the ``state_*``/``action_*`` columns (or the columns that
+        ``columns`` selects) and action bounds from the benchmark or the data (with a warning).
 
         Raises:
-            ValueError: unsupported suffix, empty file, or a table that fails validation (the
-                message names the file, the column and the row).
+            ValueError: unsupported suffix, empty file, a benchmark other than the one the file
+                stores, or a table that fails validation (the message names the file, the
+                column and the row).
         """
         frame, stored = data_io.read_table(path)
+        _check_same_benchmark(path, stored.get("benchmark"), benchmark)
         overrides = {
             "state_names": state_names,
             "action_names": action_names,
@@ -361,6 +381,43 @@ class Transitions:
             "history": history,
         }
         try:
-            return cls.from_frame(frame, **data_io.merged_metadata(stored, overrides))
+            return cls.from_frame(frame, columns=columns, **data_io.merged_metadata(stored, overrides))
         except ValueError as error:
             raise ValueError(f"{path}: {error}") from error
+
+
+def _bounds_from_data(
+    frame: pd.DataFrame,
+    action_names: Sequence[str],
+    low: Sequence[float] | None,
+    high: Sequence[float] | None,
+    labels: Mapping[str, str] | None,
+) -> tuple[Sequence[float], Sequence[float]]:
+    """Action bounds not given: the data's range, with a warning that they should be given."""
+    columns = validation.action_columns(action_names)
+    for column in columns:
+        validation.check_finite(frame[column].to_numpy(), (labels or {}).get(column, column))
+    actions = frame[columns].to_numpy()
+    warnings.warn(
+        "action bounds were not given, so they are taken from the data's range "
+        f"(low={actions.min(axis=0).tolist()}, high={actions.max(axis=0).tolist()}); "
+        "pass action_low=... and action_high=... (--action-low and --action-high on the command "
+        "line) to set the true bounds.",
+        stacklevel=3,
+    )
+    return (actions.min(axis=0).tolist() if low is None else low,
+            actions.max(axis=0).tolist() if high is None else high)
+
+
+def _check_same_benchmark(path: str | os.PathLike[str], stored: object, given: str | None) -> None:
+    """Refuse data a file says are one benchmark's but the caller says are another's."""
+    if given is None or stored is None:
+        return
+    stored_entry, given_entry = known_entry(stored), known_entry(given)
+    stored_id = stored_entry.id if stored_entry else stored
+    given_id = given_entry.id if given_entry else given
+    if stored_id != given_id:
+        raise ValueError(
+            f"{path}: its metadata says it holds {str(stored_id)[:80]} data, but {given_id} was asked for; use "
+            f"data of {given_id}, or leave the benchmark out to keep the file's."
+        )

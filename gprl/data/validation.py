@@ -94,10 +94,11 @@ def infer_names(columns: Iterable[str]) -> tuple[tuple[str, ...], tuple[str, ...
         column[len(ACTION_PREFIX) :] for column in columns if column.startswith(ACTION_PREFIX)
     )
     if not state_names or not action_names:
+        shown = ", ".join(columns[:8]) + (f", ... ({len(columns)} in all)" if len(columns) > 8 else "")
         raise ValueError(
-            f"cannot infer state and action names from the columns {columns}: expected columns "
-            f"named 'state_<name>' and 'action_<name>' (at least one of each), or pass "
-            f"state_names=... and action_names=... explicitly."
+            "no 'state_<name>' and 'action_<name>' columns tell the states and actions apart; "
+            "select them with --states, --actions, --next-states and --reward-column "
+            f"(columns=ColumnLayout(...) in Python; docs/own-data.md). Columns: {shown}."
         )
     return state_names, action_names
 
@@ -158,12 +159,12 @@ def coerce_frame(
     frame = frame.reset_index(drop=True)
     frame.columns = [str(column) for column in frame.columns]
     columns: dict[str, np.ndarray] = {
-        EPISODE: _to_int64(frame[EPISODE], EPISODE),
-        STEP: _to_int64(frame[STEP], STEP),
+        EPISODE: to_int64(frame[EPISODE], EPISODE),
+        STEP: to_int64(frame[STEP], STEP),
     }
     for column in float_columns(state_names, action_names):
-        columns[column] = _to_float64(frame[column], column)
-    columns[TERMINAL] = _to_bool(frame[TERMINAL])
+        columns[column] = to_float64(frame[column], column)
+    columns[TERMINAL] = to_bool(frame[TERMINAL])
     return pd.DataFrame(
         {column: columns[column] for column in expected_columns(state_names, action_names)}
     )
@@ -179,13 +180,20 @@ def check_not_empty(frame: pd.DataFrame) -> None:
 
 
 def validate_frame(
-    frame: pd.DataFrame, state_names: Sequence[str], action_names: Sequence[str]
+    frame: pd.DataFrame,
+    state_names: Sequence[str],
+    action_names: Sequence[str],
+    labels: Mapping[str, str] | None = None,
 ) -> None:
     """Check a canonical table: columns, dtypes, finiteness, episode structure, chaining.
+
+    ``labels`` maps canonical column names to the names the user's file gives them
+    (:mod:`gprl.data.columns`), so that a message names the column the user can find.
 
     Raises:
         ValueError: the first problem found, naming the column and the row.
     """
+    labels = labels or {}
     if not isinstance(frame, pd.DataFrame):
         raise TypeError(f"frame must be a pandas DataFrame, got {type(frame).__name__}.")
     check_columns(frame.columns, state_names, action_names)
@@ -207,12 +215,16 @@ def validate_frame(
         )
     _check_dtypes(frame, state_names, action_names)
     for column in float_columns(state_names, action_names):
-        check_finite(frame[column].to_numpy(), column)
+        check_finite(frame[column].to_numpy(), labels.get(column, column))
     episodes = frame[EPISODE].to_numpy()
     steps = frame[STEP].to_numpy()
-    _check_episodes_contiguous(episodes)
-    _check_steps_increase(episodes, steps)
-    _check_chaining(frame, episodes, steps, state_names)
+    # A table from another tool without an episode column is one recording: say how to split it.
+    split = ("" if not labels or EPISODE in labels else
+             "; if the rows are several recordings, select the column that numbers them (--episode-column, "
+             "episode= in the ColumnLayout)")
+    _check_episodes_contiguous(episodes, labels.get(EPISODE, EPISODE))
+    _check_steps_increase(episodes, steps, labels.get(STEP, STEP), split)
+    _check_chaining(frame, episodes, steps, state_names, labels, split)
 
 
 def _check_dtypes(
@@ -239,7 +251,8 @@ def _first(mask: np.ndarray) -> int:
     return int(np.flatnonzero(mask)[0])
 
 
-def _to_float64(series: pd.Series, column: str) -> np.ndarray:
+def to_float64(series: pd.Series, column: str) -> np.ndarray:
+    """``series`` as float64; a non-numeric cell is refused naming ``column`` and its row."""
     if pd.api.types.is_numeric_dtype(series.dtype):
         return series.to_numpy(dtype=np.float64, na_value=np.nan)
     converted = pd.to_numeric(series, errors="coerce")
@@ -253,10 +266,11 @@ def _to_float64(series: pd.Series, column: str) -> np.ndarray:
     return converted.to_numpy(dtype=np.float64, na_value=np.nan)
 
 
-def _to_int64(series: pd.Series, column: str) -> np.ndarray:
+def to_int64(series: pd.Series, column: str) -> np.ndarray:
+    """``series`` as int64; a cell that is not an integer is refused naming ``column`` and its row."""
     if pd.api.types.is_integer_dtype(series.dtype) and not series.isna().any():
         return series.to_numpy(dtype=np.int64)
-    values = _to_float64(series, column)
+    values = to_float64(series, column)
     not_integral = ~np.isfinite(values) | (values != np.round(values))
     if not_integral.any():
         row = _first(not_integral)
@@ -266,7 +280,8 @@ def _to_int64(series: pd.Series, column: str) -> np.ndarray:
     return values.astype(np.int64)
 
 
-def _to_bool(series: pd.Series) -> np.ndarray:
+def to_bool(series: pd.Series, column: str = TERMINAL) -> np.ndarray:
+    """``series`` as bool (bool, 0/1 or true/false strings), else refused naming the row."""
     if pd.api.types.is_bool_dtype(series.dtype) and not series.isna().any():
         return series.to_numpy(dtype=bool)
     if pd.api.types.is_numeric_dtype(series.dtype):
@@ -283,12 +298,13 @@ def _to_bool(series: pd.Series) -> np.ndarray:
             return is_true
     row = _first(invalid)
     raise ValueError(
-        f"column {TERMINAL!r} must be bool or 0/1, but row {row} holds {show(series.iloc[row])} "
+        f"column {column!r} must be bool or 0/1, but row {row} holds {show(series.iloc[row])} "
         f"(column dtype {series.dtype})."
     )
 
 
 def check_finite(values: np.ndarray, column: str) -> None:
+    """Refuse a NaN or infinity, naming ``column`` and the first row that holds one."""
     bad = ~np.isfinite(values)
     if bad.any():
         row = _first(bad)
@@ -298,7 +314,7 @@ def check_finite(values: np.ndarray, column: str) -> None:
         )
 
 
-def _check_episodes_contiguous(episodes: np.ndarray) -> None:
+def _check_episodes_contiguous(episodes: np.ndarray, label: str) -> None:
     starts = np.flatnonzero(np.r_[True, episodes[1:] != episodes[:-1]])
     run_episodes = episodes[starts]
     if len(np.unique(run_episodes)) == len(run_episodes):
@@ -307,27 +323,32 @@ def _check_episodes_contiguous(episodes: np.ndarray) -> None:
     for start, episode in zip(starts, run_episodes):
         if episode in seen:
             raise ValueError(
-                f"column {EPISODE!r}: the rows of episode {int(episode)} are not contiguous "
+                f"column {label!r}: the rows of episode {int(episode)} are not contiguous "
                 f"(row {seen[episode]} and row {int(start)} are separated by other episodes); "
-                f"sort the table, e.g. frame.sort_values(['episode', 'step'], kind='stable')."
+                f"sort the table, e.g. frame.sort_values([{label!r}, 'step'], kind='stable')."
             )
         seen[episode] = int(start)
 
 
-def _check_steps_increase(episodes: np.ndarray, steps: np.ndarray) -> None:
+def _check_steps_increase(episodes: np.ndarray, steps: np.ndarray, label: str, split: str) -> None:
     same_episode = episodes[1:] == episodes[:-1]
     bad = same_episode & (steps[1:] <= steps[:-1])
     if bad.any():
         row = _first(bad)
         raise ValueError(
-            f"column {STEP!r} must increase within an episode, but in episode "
+            f"column {label!r} must increase within an episode, but in episode "
             f"{int(episodes[row])} row {row + 1} has step {int(steps[row + 1])} after step "
-            f"{int(steps[row])} in row {row}; sort the table by episode and step or fix the steps."
+            f"{int(steps[row])} in row {row}; sort the table by episode and step or fix the steps{split}."
         )
 
 
 def _check_chaining(
-    frame: pd.DataFrame, episodes: np.ndarray, steps: np.ndarray, state_names: Sequence[str]
+    frame: pd.DataFrame,
+    episodes: np.ndarray,
+    steps: np.ndarray,
+    state_names: Sequence[str],
+    labels: Mapping[str, str],
+    split: str,
 ) -> None:
     if len(frame) < 2:
         return
@@ -341,12 +362,14 @@ def _check_chaining(
         return
     row, variable = np.argwhere(mismatch)[0]
     name = state_names[variable]
+    next_column = labels.get(NEXT_STATE_PREFIX + name, NEXT_STATE_PREFIX + name)
+    column = labels.get(STATE_PREFIX + name, STATE_PREFIX + name)
     raise ValueError(
         f"next states do not chain in episode {int(episodes[row])}: column "
-        f"'{NEXT_STATE_PREFIX}{name}' of row {row} is {show(next_states[row, variable])}, but column "
-        f"'{STATE_PREFIX}{name}' of row {row + 1} (step {int(steps[row + 1])}, the next step) is "
+        f"{next_column!r} of row {row} is {show(next_states[row, variable])}, but column "
+        f"{column!r} of row {row + 1} (step {int(steps[row + 1])}, the next step) is "
         f"{show(following_states[row, variable])}; within an episode each row's next state must be "
-        f"the following row's state. Fix the rows or give the rows after a break a new episode id."
+        f"the following row's state. Fix the rows or give the rows after a break a new episode id{split}."
     )
 
 
@@ -358,8 +381,8 @@ def check_bounds(
     high_array = np.asarray(high, dtype=np.float64).reshape(-1)
     if low_array.size != len(action_names) or high_array.size != len(action_names):
         raise ValueError(
-            f"action_low and action_high need one value per action {list(action_names)}, got "
-            f"{low_array.tolist()} and {high_array.tolist()}."
+            f"action_low and action_high (--action-low, --action-high) need one value per action "
+            f"{list(action_names)}, got {low_array.tolist()} and {high_array.tolist()}."
         )
     if (
         not (np.isfinite(low_array).all() and np.isfinite(high_array).all())
@@ -433,10 +456,15 @@ def parse_metadata(text: str, source: Path) -> dict[str, Any]:
             f"metadata in {source} is not gprl transitions metadata (no format {FORMAT_NAME!r})."
         )
     version = metadata.get("format_version")
-    if not isinstance(version, int) or version > FORMAT_VERSION:
+    if isinstance(version, bool) or not isinstance(version, int) or version < 1:
         raise ValueError(
-            f"metadata in {source} has format_version {version!r}; this gprl reads versions up to "
-            f"{FORMAT_VERSION}. Upgrade gprl to read it."
+            f"metadata in {source} has format_version {str(version)[:40]!r}; expected a positive "
+            f"integer (this gprl writes {FORMAT_VERSION})."
+        )
+    if version > FORMAT_VERSION:
+        raise ValueError(
+            f"metadata in {source} was written by a newer gprl (transitions format_version "
+            f"{version}; this gprl reads up to {FORMAT_VERSION}); upgrade gprl to read it."
         )
     keys = METADATA_KEYS
     missing = [key for key in keys if key not in metadata]

@@ -64,6 +64,8 @@ class Benchmark:
         n_transitions: the data set size of the paper's protocol (or of gprl's default).
         evaluation_protocols: start-state protocols a run reports on the real task.
         state_names: observation names, where known before any data exists.
+        action_names, action_low, action_high: the actions' names and bounds, where known
+            before any data exists (data from other tools are checked against them).
         physics: factory of the pure physics (``kind="physics"`` only).
         input_normalizations: named ``{state: (mean, std)}`` constants a search may normalise
             policy inputs by (``GPRL(normalize_inputs=name)``), e.g. the paper's for the IB.
@@ -88,6 +90,9 @@ class Benchmark:
     n_transitions: int = 10_000
     evaluation_protocols: tuple[str, ...] = ("initial", "data")
     state_names: tuple[str, ...] | None = None
+    action_names: tuple[str, ...] | None = None
+    action_low: tuple[float, ...] | None = None
+    action_high: tuple[float, ...] | None = None
     physics: Callable[..., Any] | None = dataclasses.field(default=None, compare=False, repr=False)
     input_normalizations: Mapping[str, Mapping[str, tuple[float, float]]] = dataclasses.field(
         default_factory=dict, compare=False, repr=False)
@@ -285,15 +290,21 @@ def _short(value: object, limit: int = 80) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
+def _actions_of(source: Any) -> dict[str, tuple[Any, ...]]:
+    """The action names and bounds a physics or env class declares, as registry fields."""
+    return {key: tuple(getattr(source, key)) for key in ("action_names", "action_low", "action_high")}
+
+
 def _register_builtins() -> None:
     from gprl.envs.cart_pole import CartPolePhysics
-    from gprl.envs.industrial_benchmark import IB_OBSERVATION_NAMES, PAPER_INPUT_NORMALIZATION
+    from gprl.envs.industrial_benchmark import IB_OBSERVATION_NAMES, PAPER_INPUT_NORMALIZATION, IndustrialBenchmarkEnv
     from gprl.envs.mountain_car import MountainCarPhysics
 
     register_benchmark(Benchmark(
         id="gprl/MountainCar-v0", aliases=("mountain-car",), kind="physics",
         horizon=MountainCarPhysics.horizon, gamma=MountainCarPhysics.gamma, absorbing="success",
         reward="known", state_names=MountainCarPhysics.state_names, physics=MountainCarPhysics,
+        **_actions_of(MountainCarPhysics),
         paper_numbers={"nn_policy_penalty": 41.0, "nn_policy_complexity": 1581, "gprl_median_penalty": 41.8,
                        "gprl_from_complexity": 5},
         reference_policies={"bang-bang": ("if(rho_dot > 0, 1, -1)",)},  # push the way the car moves
@@ -302,6 +313,7 @@ def _register_builtins() -> None:
         id="gprl/CartPole-v0", aliases=("cart-pole",), kind="physics",
         horizon=CartPolePhysics.horizon, gamma=CartPolePhysics.gamma, absorbing="failure",
         reward="known", state_names=CartPolePhysics.state_names, physics=CartPolePhysics,
+        **_actions_of(CartPolePhysics),
         paper_numbers={"nn_policy_penalty": 27.1, "nn_policy_complexity": 2471, "gprl_median_penalty": 27.5,
                        "gprl_from_complexity": 13},
         # The discrete LQR gain of the linearised physics (Q = diag(10, 1, 1, 1), R = 1), clipped to the bounds.
@@ -312,7 +324,7 @@ def _register_builtins() -> None:
         id="gprl/IndustrialBenchmark-v0", aliases=("industrial-benchmark",),
         kind="industrial", horizon=100, gamma=1.0, history=30, per_step=True,
         reward="known", world_model="recurrent", n_transitions=100_000,
-        evaluation_protocols=("data",), state_names=IB_OBSERVATION_NAMES,
+        evaluation_protocols=("data",), state_names=IB_OBSERVATION_NAMES, **_actions_of(IndustrialBenchmarkEnv),
         input_normalizations={"paper": PAPER_INPUT_NORMALIZATION},
         paper_numbers={"nn_policy_penalty": 165.5, "nn_policy_complexity": 43617},
     ))
