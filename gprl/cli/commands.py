@@ -43,11 +43,12 @@ def collect(arguments: argparse.Namespace) -> int:
 
 def fit(arguments: argparse.Namespace) -> int:
     """``gprl fit DATA``: train a world model, save it and print its generalisation errors."""
+    from gprl.cli.data_options import load_options, typed_benchmark
     from gprl.cli.reports import model_report
     from gprl.cli.run import check_finite_predictions, known_benchmark, world_model_options
     from gprl.models import make, model_class
 
-    data = gprl.Transitions.load(arguments.data)
+    data = gprl.Transitions.load(arguments.data, **load_options(arguments), benchmark=typed_benchmark(arguments.benchmark))
     benchmark = known_benchmark(data.benchmark)
     if data.benchmark is not None and benchmark is None:
         print(f"note: {data.benchmark!r} is not registered in this process; reward and terminal are learned from the data.")
@@ -72,9 +73,11 @@ def fit(arguments: argparse.Namespace) -> int:
 
 def run(arguments: argparse.Namespace) -> int:
     """``gprl run BENCHMARK``: the whole pipeline into a run directory."""
+    from gprl.cli.data_options import check_data_options_apply, load_options
     from gprl.cli.run import run_pipeline
     from gprl.settings import experiment_settings
 
+    check_data_options_apply(arguments)
     benchmark = get_benchmark(arguments.benchmark, allow_import=True)
     settings = experiment_settings(benchmark, arguments.scale, seed=arguments.seed)
     overrides = {
@@ -92,7 +95,8 @@ def run(arguments: argparse.Namespace) -> int:
     backend = _backend(arguments)
     try:
         result = run_pipeline(settings, out, data_path=arguments.data, model_path=arguments.model,
-                              resume=arguments.resume, progress=_progress(arguments), backend=backend)
+                              resume=arguments.resume, progress=_progress(arguments), backend=backend,
+                              data_options=load_options(arguments))
     finally:
         if backend is not None:
             backend.close()
@@ -102,6 +106,9 @@ def run(arguments: argparse.Namespace) -> int:
 
 def evaluate(arguments: argparse.Namespace) -> int:
     """``gprl evaluate FRONT``: score every entry of a front file on the real task."""
+    from gprl.cli.data_options import check_data_options_apply, load_options
+
+    check_data_options_apply(arguments)
     front = gprl.load_front(arguments.front)
     if arguments.out is not None and arguments.out.resolve() == arguments.front.resolve():
         raise ValueError(f"-o {arguments.out} is the front itself; write the scores to another file.")
@@ -112,7 +119,9 @@ def evaluate(arguments: argparse.Namespace) -> int:
         env = get_benchmark(front.benchmark)  # a name from a file: resolved, never imported
     else:
         env = get_benchmark(env, allow_import=True)
-    transitions = gprl.Transitions.load(arguments.data) if arguments.data else None
+    # The start states must be the task's: the data are read as its data (names checked, in its order).
+    transitions = (gprl.Transitions.load(arguments.data, **load_options(arguments), benchmark=env.id)
+                   if arguments.data else None)
     gamma = arguments.gamma
     if gamma is None and env.kind == "gymnasium":  # gprl cannot know its discount: the search's
         gamma = front.fitness_info.get("gamma")

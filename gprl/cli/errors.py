@@ -9,14 +9,17 @@
 * **Anything else** is a defect of gprl or a plugin: one line naming the exception, exit 1,
   and the traceback only with ``-v`` (to attach to a bug report).
 * Ctrl-C exits 130.
+* A warning (misuse that still runs, e.g. action bounds taken from the data) prints
+  ``gprl CMD: warning: <message>`` on one line, without the source line Python shows.
 """
 
 from __future__ import annotations
 
 import sys
 import traceback
+from collections.abc import Callable
 
-__all__ = ["INPUT_ERRORS", "MAX_MESSAGE", "report"]
+__all__ = ["INPUT_ERRORS", "MAX_MESSAGE", "report", "warning_printer"]
 
 INPUT_ERRORS = (ValueError, TypeError, LookupError, OSError, OverflowError, RecursionError, MemoryError, ImportError)
 MAX_MESSAGE = 400
@@ -50,3 +53,16 @@ def report(command: str, error: BaseException, *, verbose: bool) -> int:
     if verbose:
         traceback.print_exception(error, file=sys.stderr)
     return 1
+
+
+def warning_printer(command: str, other: Callable[..., None]) -> Callable[..., None]:
+    """A ``warnings.showwarning`` that prints gprl's advice (``UserWarning``) as
+    ``gprl command: warning: <message>`` on one line, and hands other warnings to ``other``."""
+    def show(message: Warning | str, category: type[Warning], filename: str, lineno: int, file=None, line=None) -> None:
+        if not issubclass(category, UserWarning):
+            other(message, category, filename, lineno, file, line)
+            return
+        print(f"gprl {command}: warning: {one_line(message) if isinstance(message, Warning) else message}",
+              file=file or sys.stderr)
+
+    return show

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import functools
 import logging
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -30,11 +31,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         level=logging.INFO if arguments.verbose else logging.WARNING,
         format="%(levelname)s %(name)s: %(message)s",
     )
-    try:
-        return int(arguments.handler(arguments) or 0)
-    except (Exception, KeyboardInterrupt) as error:  # the one error path: gprl.cli.errors
-        from gprl.cli.errors import report
+    from gprl.cli.errors import report, warning_printer
 
+    try:
+        with warnings.catch_warnings():  # a warning is one line too, restored for an in-process caller
+            warnings.showwarning = warning_printer(arguments.command, warnings.showwarning)
+            return int(arguments.handler(arguments) or 0)
+    except (Exception, KeyboardInterrupt) as error:  # the one error path: gprl.cli.errors
         return report(arguments.command, error, verbose=arguments.verbose)
 
 
@@ -85,6 +88,7 @@ def _add_fit(commands: argparse._SubParsersAction, handlers: object) -> None:
     fit.add_argument("-o", "--out", type=Path, default=None, help="model directory (default: <data>-model)")
     fit.add_argument("--rollout-steps", type=int, default=None, help=f"open-loop rollout length for the error report (default: {_default('gprl.cli.reports:model_report', 'rollout_steps')})")
     fit.add_argument("--agreement-starts", type=int, default=None, help=f"IB only: branch points of the policy-ranking check against the real plant, 0 to skip (default: {_default('gprl.cli.reports:model_report', 'agreement_starts')})")
+    _add_data_columns(fit, "DATA", benchmark=True)
     _add_progress(fit)
     fit.set_defaults(handler=handlers.fit)
 
@@ -115,6 +119,7 @@ def _add_run(commands: argparse._SubParsersAction, handlers: object) -> None:
     run.add_argument("--constant-probability", type=float, default=None, help="chance that a new random leaf is a constant (default: uniform over the terminals)")
     run.add_argument("--n-eval-start-states", type=int, default=None, help="real episodes scoring each front entry")
     run.add_argument("--max-seconds", type=float, default=None, help="stop the search after this wall time")
+    _add_data_columns(run, "--data", benchmark=False)
     _add_backend(run, "each generation's rollouts on Ray actors; the same front as local")
     _add_progress(run)
     run.set_defaults(handler=handlers.run)
@@ -131,6 +136,7 @@ def _add_evaluate(commands: argparse._SubParsersAction, handlers: object) -> Non
     evaluate.add_argument("--gamma", type=float, default=None, help="discount γ (default: the front's, else the benchmark's)")
     evaluate.add_argument("--seed", type=int, default=None, help=f"seeds the start states; differ from the search's (default: {_default('gprl.evaluation:evaluate', 'seed')})")
     evaluate.add_argument("-o", "--out", type=Path, default=None, help="write the scores as CSV (never over the front)")
+    _add_data_columns(evaluate, "--data", benchmark=False)
     _add_progress(evaluate)
     evaluate.set_defaults(handler=handlers.evaluate)
 
@@ -193,6 +199,47 @@ def _add_baseline(commands: argparse._SubParsersAction, handlers: object) -> Non
     baseline.add_argument("--seed", type=int, default=None, help=f"seeds CMA-ES or the GP (default: {_default(function, 'seed')}); the start states are the run's")
     _add_progress(baseline)
     baseline.set_defaults(handler=handlers.baseline)
+
+
+#: the options that select the columns of a data file from another tool (gprl.data.ColumnLayout's fields)
+COLUMN_OPTIONS = ("states", "actions", "next_states", "reward_column", "terminal_column", "episode_column", "step_column")
+#: the options that supply the metadata such a file lacks (keyword arguments of gprl.Transitions.load)
+METADATA_OPTIONS = ("state_names", "action_names", "action_low", "action_high")
+
+
+def _add_data_columns(parser: argparse.ArgumentParser, data: str, *, benchmark: bool) -> None:
+    """Options for a CSV/Parquet file from another tool: its columns and the metadata it lacks."""
+    group = parser.add_argument_group(
+        f"a {data} file from another tool (any column names, no gprl metadata; docs/own-data.md)")
+    if benchmark:
+        group.add_argument("--benchmark", default=None, metavar="NAME",
+                           help="the benchmark the data come from: its states, actions, bounds, reward and physics "
+                                f"apply, and the data must match them ({BENCHMARK_HELP}; default: the file's, else none)")
+    columns = (
+        ("--states", "the state columns (default: the state_<name> columns)"),
+        ("--actions", "the action columns (default: the action_<name> columns)"),
+        ("--next-states", "the columns of the state after the step, in the order of --states"),
+    )
+    for flag, what in columns:
+        group.add_argument(flag, default=None, metavar="COL,...", help=what)
+    single = (
+        ("--reward-column", "the reward of the transition (default: reward)"),
+        ("--terminal-column", "whether the next state is absorbing: bool, 0/1 or true/false (default: terminal if "
+                              "present, else never)"),
+        ("--episode-column", "the trajectory id (default: episode if present, else all rows are one recording)"),
+        ("--step-column", "the time step within an episode (default: step if present, else the row order)"),
+    )
+    for flag, what in single:
+        group.add_argument(flag, default=None, metavar="COL", help=what)
+    group.add_argument("--state-names", default=None, metavar="NAME,...",
+                       help="names of the selected state columns, which policies use as variables (default: the "
+                            "column names; with a benchmark, its names)")
+    group.add_argument("--action-names", default=None, metavar="NAME,...",
+                       help="names of the selected action columns (default: the column names)")
+    group.add_argument("--action-low", default=None, metavar="X,...",
+                       help="lower bound of each action (default: the benchmark's, else the data's minimum, with a warning)")
+    group.add_argument("--action-high", default=None, metavar="X,...",
+                       help="upper bound of each action (default: the benchmark's, else the data's maximum, with a warning)")
 
 
 def _add_backend(parser: argparse.ArgumentParser, what_ray_does: str) -> None:

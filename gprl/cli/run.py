@@ -97,11 +97,15 @@ def run_pipeline(
     backend: Any = None,
     data: Transitions | None = None,
     model: Any = None,
+    data_options: Mapping[str, Any] | None = None,
 ) -> RunResult:
     """Run (or resume) the whole GPRL pipeline into ``directory``.
 
     ``data`` and ``model`` given as objects (e.g. from Ray's object store) are used like
     ``data_path`` and ``model_path``: saved into the run directory, not collected or fitted.
+    ``data_options`` are keyword arguments of :meth:`Transitions.load` for ``data_path`` (a
+    file from another tool: ``columns=ColumnLayout(...)``, ``action_low``, ...); the file is
+    read as data of the run's benchmark.
     ``backend`` runs the search's rollouts there (:mod:`gprl.distributed`); it does not
     change the results and is not part of ``config.json``.
     """
@@ -112,12 +116,13 @@ def run_pipeline(
     benchmark.checked_gamma(settings.gamma)
     with RunLock(directory):
         return _run_locked(settings, directory, benchmark, started, data_path=data_path, model_path=model_path,
-                           resume=resume, progress=progress, backend=backend, data=data, model=model)
+                           resume=resume, progress=progress, backend=backend, data=data, model=model,
+                           data_options=data_options or {})
 
 
 def _run_locked(settings: ExperimentSettings, directory: Path, benchmark: Any, started: float, *,
                 data_path: str | Path | None, model_path: str | Path | None, resume: bool, progress: bool | None,
-                backend: Any, data: Transitions | None, model: Any) -> RunResult:
+                backend: Any, data: Transitions | None, model: Any, data_options: Mapping[str, Any]) -> RunResult:
     """:func:`run_pipeline` while it holds the directory's lock."""
     if resume:
         settings = _resume_settings(directory, settings, data_path, model_path)
@@ -126,7 +131,7 @@ def _run_locked(settings: ExperimentSettings, directory: Path, benchmark: Any, s
     directory.mkdir(parents=True, exist_ok=True)
     write_json_atomically(directory / "config.json", settings.to_dict())
 
-    data = _data(settings, directory, data_path, resume, progress, given=data)
+    data = _data(settings, directory, data_path, resume, progress, given=data, options=data_options)
     model = _model(settings, directory, data, model_path, resume, progress, given=model)
     if not (directory / INPUTS_FILE).is_file():
         record_inputs(directory)
@@ -217,13 +222,14 @@ def _resume_settings(directory: Path, settings: ExperimentSettings, data_path: s
 
 def _data(
     settings: ExperimentSettings, directory: Path, data_path: str | Path | None, resume: bool, progress: bool | None,
-    *, given: Transitions | None = None,
+    *, given: Transitions | None = None, options: Mapping[str, Any] | None = None,
 ) -> Transitions:
     target = directory / "data.parquet"
     if resume and target.is_file():
         return Transitions.load(target)
     if given is not None or data_path is not None:
-        data = given if given is not None else Transitions.load(data_path)
+        data = given if given is not None else Transitions.load(data_path, **(options or {}),
+                                                                benchmark=settings.benchmark)
         if data.benchmark not in (None, settings.benchmark):
             source = data_path if given is None else "the data given"
             raise ValueError(f"{source} holds {data.benchmark} data, but the run is for {settings.benchmark}.")
