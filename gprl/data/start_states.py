@@ -65,9 +65,11 @@ def _initial_states(
 ) -> np.ndarray:
     if physics is None:
         raise ValueError(
-            'start-state protocol "initial" needs physics=...: only benchmarks with pure physics '
-            "have a start distribution gprl can sample. Draw the start states from the batch "
-            'data instead with start_states="data" (--start-states data on the command line).'
+            'start-state protocol "initial" samples the start distribution of a benchmark with pure '
+            "physics (mountain car, cart-pole), and these data name none (or one without physics). "
+            'Draw the start states from the batch data with start_states="data" (--start-states data '
+            "on the command line), or name the benchmark the data come from (Transitions.load(..., "
+            "benchmark=...), gprl fit --benchmark NAME, or the benchmark of gprl run)."
         )
     if history:
         raise ValueError(

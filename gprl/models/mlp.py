@@ -203,15 +203,16 @@ class MLPWorldModel:
 
         if transitions.benchmark is None:
             raise ValueError(
-                "reward='known' needs the benchmark's reward function, but the data names no "
-                "benchmark; pass reward='learned' (gprl fit --reward learned) or collect the data with a gprl benchmark."
+                "reward='known' needs the benchmark's reward function, but the data name no benchmark; "
+                "learn the reward from the data with reward='learned' (gprl fit --reward learned), or name the "
+                "benchmark the data come from (Transitions.load(..., benchmark=...), gprl fit --benchmark NAME)."
             )
         try:
             return make_physics(transitions.benchmark, **transitions.env_kwargs)
         except UnknownNameError as error:
             raise ValueError(
                 f"reward='known' needs a benchmark with physics, but {transitions.benchmark!r} has "
-                f"none ({error}); pass reward='learned' (gprl fit --reward learned)."
+                f"none ({error}); learn the reward from the data with reward='learned' (gprl fit --reward learned)."
             ) from error
 
     def _normalise(self, values: np.ndarray, mean: np.ndarray, std: np.ndarray) -> torch.Tensor:

@@ -75,8 +75,9 @@ def test_the_search_and_the_evaluation_draw_the_same_states_from_the_same_genera
 
 
 def test_initial_without_physics_points_to_the_data_protocol(tiny_transitions: Transitions) -> None:
-    with pytest.raises(ValueError, match=re.escape('start_states="data" (--start-states data')):
+    with pytest.raises(ValueError, match=re.escape('start_states="data" (--start-states data')) as raised:
         sample_start_states("initial", transitions=tiny_transitions, n=5, rng=0)
+    assert "gprl fit --benchmark NAME" in str(raised.value)  # an option the command line has
 
 
 def test_data_without_transitions_asks_for_them() -> None:

@@ -198,7 +198,9 @@ def test_fit_accepts_an_explicit_validation_set(mountain_car_data):
 
 
 def test_known_reward_needs_a_benchmark(tiny_transitions):
-    with pytest.raises(ValueError, match=re.escape("pass reward='learned'")):
+    expected = ("reward='learned' (gprl fit --reward learned), or name the benchmark the data come from "
+                "(Transitions.load(..., benchmark=...), gprl fit --benchmark NAME)")
+    with pytest.raises(ValueError, match=re.escape(expected)):
         MLPWorldModel().fit(tiny_transitions, validation=tiny_transitions)
 
 
