@@ -21,6 +21,7 @@ from typing import Any
 from gprl.expressions import is_valid_variable_name, lagged_variable_names, parse_expression
 from gprl.limits import LIMITS, limit
 from gprl.policy import Normalization, Policy
+from gprl.versions import check_format_tag
 
 __all__ = ["FORMAT", "POLICY_FORMAT", "decode_front", "decode_policy", "encode_front", "encode_policy"]
 
@@ -228,11 +229,7 @@ def _decoded(text: str, source: str, expected: str, required: Sequence[str]) -> 
         raise ValueError(f"{source} is not valid: {error}.") from None
     if not isinstance(document, dict):
         raise ValueError(f"{source}: must hold a JSON object, got {type(document).__name__}.")
-    found = document.get("format")
-    if found != expected:
-        shown = found if not isinstance(found, str) or len(found) <= 40 else found[:37] + "..."
-        raise ValueError(f"{source}: has format {shown!r}; expected {expected!r} (is this a "
-                         "gprl file of another kind, or one from a newer gprl?).")
+    check_format_tag(document.get("format"), expected, source)
     missing = [key for key in required if key not in document]
     if missing:
         raise ValueError(f"{source}: lacks required keys {', '.join(missing)}.")

@@ -21,8 +21,10 @@ from dataclasses import dataclass
 from typing import Any
 
 from gprl.envs.registry import Benchmark, get_benchmark
+from gprl.versions import check_format_version
 
 SCALES = ("smoke", "quick", "paper")
+CONFIG_FORMAT_VERSION = 1  # of config.json
 
 __all__ = ["GENERIC", "SCALES", "ExperimentSettings", "experiment_settings", "sr_settings"]
 
@@ -87,19 +89,24 @@ class ExperimentSettings:
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:
-        """The settings as JSON-ready values (tuples as lists)."""
-        return {key: list(value) if isinstance(value, tuple) else value for key, value in dataclasses.asdict(self).items()}
+        """The settings as JSON-ready values (tuples as lists), with the ``format_version`` of
+        ``config.json`` so that a later gprl's file is refused rather than misread."""
+        values = {key: list(value) if isinstance(value, tuple) else value
+                  for key, value in dataclasses.asdict(self).items()}
+        return {**values, "format_version": CONFIG_FORMAT_VERSION}
 
     @classmethod
-    def from_dict(cls, values: Mapping[str, Any]) -> ExperimentSettings:
-        """Settings saved by :meth:`to_dict` (a run directory's ``config.json``).
+    def from_dict(cls, values: Mapping[str, Any], *, source: str = "the run settings") -> ExperimentSettings:
+        """Settings saved by :meth:`to_dict` (a run directory's ``config.json``, named ``source``
+        in messages; a file without ``format_version`` is from before it had one: version 1).
 
         Raises:
-            ValueError: a key that is not a setting, or no benchmark.
+            ValueError: a key that is not a setting, no benchmark, or a newer format.
         """
         if not isinstance(values, Mapping) or "benchmark" not in values:
-            raise ValueError(f"experiment settings need at least a benchmark, got {str(values)[:80]}.")
+            raise ValueError(f"{source}: experiment settings need at least a benchmark, got {str(values)[:80]}.")
         values = dict(values)
+        check_format_version(values.pop("format_version", None), CONFIG_FORMAT_VERSION, source, missing=1)
         if values.get("hidden_sizes") is not None:
             values["hidden_sizes"] = tuple(values["hidden_sizes"])
         return cls(benchmark=values.pop("benchmark")).replace(**values)

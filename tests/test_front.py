@@ -97,7 +97,9 @@ def test_load_front_reads_the_spec_example(tmp_path):
     ("change", "message"),
     [
         (lambda d: d.update(format="gprl-front/2"),
-         "has format 'gprl-front/2'; expected 'gprl-front/1'"),
+         "was written by a newer gprl (format 'gprl-front/2'; this gprl reads 'gprl-front/1'); upgrade gprl"),
+        (lambda d: d.update(format="gprl-policy/1"),
+         "has format 'gprl-policy/1'; expected 'gprl-front/1' (is this a gprl file of another kind?)"),
         (lambda d: d.pop("format"), "has format None"),
         (lambda d: d.pop("protected_division_epsilon"),
          "lacks required keys protected_division_epsilon"),
@@ -118,7 +120,7 @@ def test_load_front_reads_the_spec_example(tmp_path):
         (lambda d: d["entries"][1].update(complexity="seven"),
          "entries[1].complexity must be a finite number"),
     ],
-    ids=["format-tag", "no-format", "missing-key", "variables-type", "duplicate-variable",
+    ids=["newer-format", "other-format", "no-format", "missing-key", "variables-type", "duplicate-variable",
          "bounds-length", "negative-history", "boolean-history", "normalization-keys",
          "epsilon-type", "entries-type", "entry-key", "expression-count", "complexity-type"],
 )

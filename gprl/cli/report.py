@@ -116,7 +116,8 @@ def _method_tables(directories: Sequence[Path]) -> list[str]:
 
 def benchmark_section(directory: Path) -> str:
     """One benchmark's tables, figures and Markdown section."""
-    settings = ExperimentSettings.from_dict(json.loads((directory / "shared" / "config.json").read_text()))
+    config = directory / "shared" / "config.json"
+    settings = ExperimentSettings.from_dict(json.loads(config.read_text()), source=str(config))
     benchmark = get_benchmark(settings.benchmark)
     runs = sorted(path for path in directory.glob("run-seed*") if (path / "front_real.csv").is_file())
     baselines = directory / "baselines"

@@ -213,7 +213,7 @@ def _resume_settings(directory: Path, settings: ExperimentSettings, data_path: s
     path = directory / "config.json"
     if not path.is_file():
         raise FileNotFoundError(f"--resume: {directory} holds no config.json; is it a run directory?")
-    saved = ExperimentSettings.from_dict(json.loads(path.read_text(encoding="utf-8")))
+    saved = ExperimentSettings.from_dict(json.loads(path.read_text(encoding="utf-8")), source=str(path))
     # Only how long to run may change on resume; everything else must match the original.
     check_resume(directory, settings.to_dict(), saved.to_dict(), data_path=None if data_path is None else Path(data_path),
                  model_path=None if model_path is None else Path(model_path))

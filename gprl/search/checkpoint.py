@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from gprl.versions import check_format_tag
+
 CHECKPOINT_FORMAT = "gprl-checkpoint/1"
 
 
@@ -33,9 +35,10 @@ def read_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
         state = json.loads(path.read_text(encoding="utf-8"))
     except json.JSONDecodeError as error:
         raise ValueError(f"checkpoint {path} is not valid JSON ({error}); delete it to start afresh.") from error
-    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
-        found = state.get("format") if isinstance(state, dict) else type(state).__name__
-        raise ValueError(f"{path} is not a gprl checkpoint (format {CHECKPOINT_FORMAT!r} expected, got {found!r}).")
+    if not isinstance(state, dict):
+        raise ValueError(f"{path} is not a gprl checkpoint (a JSON object with format {CHECKPOINT_FORMAT!r} "
+                         f"expected, got {type(state).__name__}).")
+    check_format_tag(state.get("format"), CHECKPOINT_FORMAT, f"checkpoint {path}")
     return state
 
 

@@ -79,6 +79,8 @@ def _edit_checkpoint(run: Path, change, *, reseal: bool) -> None:
     (lambda s: s["fitness_cache"]["entries"][0].__setitem__(1, 5.0), True, "caches a fitness of 5.0, impossible"),
     (lambda s: s["search_parameters"].__setitem__("population_size", 999), True,
      "is of a search with population_size=999, not 20"),
+    (lambda s: s.__setitem__("format", "gprl-checkpoint/2"), True,
+     "was written by a newer gprl (format 'gprl-checkpoint/2'; this gprl reads 'gprl-checkpoint/1')"),
 ])
 def test_an_edited_or_foreign_checkpoint_is_refused(finished, tmp_path, capsys, change, reseal, message) -> None:
     run = copy_of(finished, tmp_path)
