@@ -48,7 +48,8 @@ def fit(arguments: argparse.Namespace) -> int:
     from gprl.cli.run import check_finite_predictions, known_benchmark, world_model_options
     from gprl.models import make, model_class
 
-    data = gprl.Transitions.load(arguments.data, **load_options(arguments), benchmark=typed_benchmark(arguments.benchmark))
+    benchmark_id = typed_benchmark(arguments.benchmark)
+    data = gprl.Transitions.load(arguments.data, **load_options(arguments), benchmark=benchmark_id)
     benchmark = known_benchmark(data.benchmark)
     if data.benchmark is not None and benchmark is None:
         print(f"note: {data.benchmark!r} is not registered in this process; reward and terminal are learned from the data.")

@@ -124,14 +124,12 @@ def select_columns(
     if not isinstance(frame, pd.DataFrame):
         raise TypeError(f"expected a pandas DataFrame, got {type(frame).__name__}.")
     present = [str(column) for column in frame.columns]
-    roles = _roles(layout, present, state_names, action_names)
+    roles, names_of_states, names_of_actions = _roles(layout, present, state_names, action_names)
     _check_selected(roles, present)
     validation.check_not_empty(frame)
     frame = frame.reset_index(drop=True)
     frame.columns = present
     states, actions, next_states = roles["states"], roles["actions"], roles["next_states"]
-    names_of_states = _names("state_names", state_names, states, "states")
-    names_of_actions = _names("action_names", action_names, actions, "actions")
     canonical = dict(zip(validation.state_columns(names_of_states), states))
     canonical.update(zip(validation.action_columns(names_of_actions), actions))
     canonical[validation.REWARD] = roles["reward"][0]
@@ -155,21 +153,28 @@ def select_columns(
                      names_of_actions, canonical)
 
 
-def _roles(layout: ColumnLayout, present: list[str], state_names: Sequence[str] | None,
-           action_names: Sequence[str] | None) -> dict[str, tuple[str, ...]]:
-    """The file columns of every role: the layout's, else the canonical names where present."""
+def _roles(
+    layout: ColumnLayout, present: list[str], state_names: Sequence[str] | None, action_names: Sequence[str] | None
+) -> tuple[dict[str, tuple[str, ...]], tuple[str, ...], tuple[str, ...]]:
+    """The file columns of every role (the layout's, else the canonical names where present),
+    and the state and action names: given, else the selected column names, else the
+    ``state_<name>``/``action_<name>`` names."""
     if layout.states is not None:
         states, next_states = layout.states, layout.next_states
+        check_limit("variables", len(states), f"the number of columns {_option('states')} selects")
+        state_names = _names("state_names", state_names, states, "states")
     else:
-        names = validation.check_names("state_names", state_names or _prefixed(present, "states"))
-        states, next_states = validation.state_columns(names), validation.next_state_columns(names)
+        state_names = validation.check_names("state_names", state_names or _prefixed(present, "states"))
+        states, next_states = validation.state_columns(state_names), validation.next_state_columns(state_names)
     if layout.actions is not None:
         actions = layout.actions
+        check_limit("actions", len(actions), f"the number of columns {_option('actions')} selects")
+        action_names = _names("action_names", action_names, actions, "actions")
     else:
-        actions = validation.action_columns(validation.check_names(
-            "action_names", action_names or _prefixed(present, "actions")))
-    check_limit("variables", len(states), f"{_option('states')} selects {len(states):,} columns; the count")
-    check_limit("actions", len(actions), f"{_option('actions')} selects {len(actions):,} columns; the count")
+        action_names = validation.check_names("action_names", action_names or _prefixed(present, "actions"))
+        actions = validation.action_columns(action_names)
+    check_limit("variables", len(states), "the number of state variables")
+    check_limit("actions", len(actions), "the number of actions")
     if len(next_states) != len(states):
         raise ValueError(f"{_option('next_states')} selects {len(next_states)} column(s) but {_option('states')} "
                          f"selects {len(states)}: give one next-state column per state column, in the same order.")
@@ -179,7 +184,7 @@ def _roles(layout: ColumnLayout, present: list[str], state_names: Sequence[str] 
         chosen = getattr(layout, role)
         default = getattr(validation, role.upper())
         roles[role] = (chosen,) if chosen is not None else (default,) if default in present else ()
-    return roles
+    return roles, state_names, action_names
 
 
 def _prefixed(present: list[str], role: str) -> tuple[str, ...]:
@@ -223,8 +228,9 @@ def _names(kind: str, given: Sequence[str] | None, columns: tuple[str, ...], rol
         return validation.check_names(kind, columns)
     names = validation.check_names(kind, given)
     if len(names) != len(columns):
-        raise ValueError(f"--{kind.replace('_', '-')} ({kind}=) gives {len(names)} name(s) ({', '.join(names[:8])}) but {_option(role)} selects "
-                         f"{len(columns)} column(s) ({', '.join(columns[:8])}); give one name per column, in order.")
+        raise ValueError(f"--{kind.replace('_', '-')} ({kind}=) gives {len(names)} name(s) ({', '.join(names[:8])}) "
+                         f"but {_option(role)} selects {len(columns)} column(s) ({', '.join(columns[:8])}); give one "
+                         "name per column, in order.")
     return names
 
 

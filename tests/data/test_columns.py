@@ -59,6 +59,15 @@ def test_names_default_to_the_columns_and_flags_to_none(export: pd.DataFrame) ->
     assert data.benchmark is None and data.history == 0
 
 
+def test_roles_not_selected_keep_the_canonical_columns(tiny_frame: pd.DataFrame) -> None:
+    frame = tiny_frame.rename(columns={"reward": "cost", "terminal": "done"}).assign(comment="x")
+    data = Transitions.from_frame(frame, columns=ColumnLayout(reward="cost", terminal="done"),
+                                  action_low=[-1.0], action_high=[1.0])
+    assert data.state_names == ("x", "x_dot") and data.action_names == ("force",)
+    assert data.rewards.tolist() == tiny_frame["reward"].tolist()
+    assert data.terminals.tolist() == tiny_frame["terminal"].tolist()
+
+
 def test_without_a_benchmark_the_bounds_come_from_the_data_with_a_warning(export: pd.DataFrame) -> None:
     with pytest.warns(UserWarning, match=re.escape("(--action-low and --action-high on the command line)")):
         data = Transitions.from_frame(export, columns=LAYOUT)
@@ -86,11 +95,13 @@ def with_cell(frame: pd.DataFrame, column: str, row: int, value: object) -> pd.D
     (lambda f: f.drop(columns="F"), "the table has no column 'F' (selected as an action by --actions (actions=))"),
     (lambda f: f.rename(columns={"angle": "Angle"}), "Did you mean 'Angle'"),
     (lambda f: with_cell(f, "velocity", 17, "high"), "column 'velocity' must be numeric, but row 17 holds 'high'"),
-    (lambda f: with_cell(f, "angle_next", 9, np.nan), "column 'angle_next' has a missing or non-finite value (nan) in row 9"),
+    (lambda f: with_cell(f, "angle_next", 9, np.nan),
+     "column 'angle_next' has a missing or non-finite value (nan) in row 9"),
     (lambda f: with_cell(f, "r", 3, np.inf), "column 'r' has a missing or non-finite value (inf) in row 3"),
     (lambda f: with_cell(f, "failed", 5, "maybe"), "column 'failed' must be bool or 0/1, but row 5 holds 'maybe'"),
     (lambda f: with_cell(f, "trial", 2, 0.5), "column 'trial' must hold integers, but row 2 holds 0.5"),
-    (lambda f: f.assign(angle_next=f["angle_next"] + 1.0), "next states do not chain in episode 0: column 'angle_next' of row 0"),
+    (lambda f: f.assign(angle_next=f["angle_next"] + 1.0),
+     "next states do not chain in episode 0: column 'angle_next' of row 0"),
 ], ids=["missing", "suggestion", "non-numeric", "nan", "inf", "terminal", "episode", "chaining"])
 def test_a_bad_column_is_named_as_the_file_names_it(export: pd.DataFrame, change, message) -> None:
     with pytest.raises(ValueError, match=re.escape(message)):
@@ -129,8 +140,8 @@ def test_states_need_their_next_states() -> None:
 
 def test_too_many_selected_columns_are_refused_by_the_limit(export: pd.DataFrame, monkeypatch) -> None:
     monkeypatch.setenv("GPRL_MAX_VARIABLES", "3")
-    with pytest.raises(ValueError, match=re.escape("more than the limit of 3 variables (raise it with "
-                                                   "GPRL_MAX_VARIABLES=N)")):
+    with pytest.raises(ValueError, match=re.escape("the number of columns --states (states=) selects is 4, more than "
+                                                   "the limit of 3 variables (raise it with GPRL_MAX_VARIABLES=N)")):
         Transitions.from_frame(export, columns=LAYOUT, benchmark="cart-pole", **NAMES)
 
 
