@@ -96,6 +96,7 @@ class Transitions:
         object.__setattr__(self, "action_high", high)
         object.__setattr__(self, "env_kwargs", validation.json_normalised(self.env_kwargs))
         object.__setattr__(self, "history", int(self.history))
+        _check_env_kwargs(self.benchmark, self.env_kwargs)
 
     @classmethod
     def from_frame(
@@ -407,6 +408,18 @@ def _bounds_from_data(
     )
     return (actions.min(axis=0).tolist() if low is None else low,
             actions.max(axis=0).tolist() if high is None else high)
+
+
+def _check_env_kwargs(benchmark: str | None, env_kwargs: Mapping[str, Any]) -> None:
+    """Build the benchmark's physics from the stored constructor arguments once, so that a file
+    asking for 10^7 substeps or a horizon of 10^9 is refused when it is read, not mid-fit."""
+    entry = known_entry(benchmark)
+    if entry is None or entry.physics is None or not env_kwargs:
+        return
+    try:
+        entry.make_physics(**env_kwargs)
+    except (TypeError, ValueError, OverflowError) as error:
+        raise ValueError(f"env_kwargs: {error}") from None
 
 
 def _check_same_benchmark(path: str | os.PathLike[str], stored: object, given: str | None) -> None:

@@ -146,3 +146,21 @@ def test_non_finite_models_are_refused_before_they_are_saved_or_searched(tmp_pat
     model._build_kernels()
     with pytest.raises(ValueError, match="every one of the 10 policies of the first population produced NaN"):
         gprl.GPRL(population_size=10, n_generations=1, n_start_states=5, progress=False).fit(model, data)
+
+
+@pytest.mark.parametrize("key, value, limit", [("n_substeps", 10**7, "GPRL_MAX_SUBSTEPS"),
+                                               ("horizon", 10**9, "GPRL_MAX_HORIZON")])
+def test_a_sidecar_asking_for_huge_physics_is_refused_when_read(tmp_path, capsys, key, value, limit) -> None:
+    import gprl
+    from gprl.data.io import sidecar_path
+
+    path = gprl.collect_transitions("gprl/MountainCar-v0", 300, seed=0, progress=False).save(tmp_path / "d.csv")
+    sidecar = sidecar_path(path)
+    document = json.loads(sidecar.read_text())
+    document["env_kwargs"][key] = value
+    sidecar.write_text(json.dumps(document))
+    started = time.perf_counter()
+    assert main(["fit", str(path), "--max-epochs", "1", "--out", str(tmp_path / "m"), "--no-progress"]) == 2
+    err = one_line_error(capsys)
+    assert err.startswith(f"gprl fit: error: {path}: env_kwargs: {key} is ") and limit in err
+    assert time.perf_counter() - started < 10 and not (tmp_path / "m").exists()
