@@ -128,6 +128,13 @@ def _run_locked(settings: ExperimentSettings, directory: Path, benchmark: Any, s
         settings = _resume_settings(directory, settings, data_path, model_path)
     elif (directory / "checkpoint.json").exists() or (directory / "config.json").exists():
         raise ValueError(f"{directory} already holds a run; pass --resume to continue it or --out for a new one.")
+    else:  # read the files given before the directory holds a run: a bad one leaves nothing behind
+        if data is None and data_path is not None:
+            data = _given_data(settings, data_path, data_options)
+        if model is None and model_path is not None:
+            model = load_model(model_path)
+            if data is not None:
+                check_model_matches_data(model, data, str(model_path))
     directory.mkdir(parents=True, exist_ok=True)
     write_json_atomically(directory / "config.json", settings.to_dict())
 
@@ -228,15 +235,21 @@ def _data(
     if resume and target.is_file():
         return Transitions.load(target)
     if given is not None or data_path is not None:
-        data = given if given is not None else Transitions.load(data_path, **(options or {}),
-                                                                benchmark=settings.benchmark)
+        data = given if given is not None else _given_data(settings, data_path, options or {})
         if data.benchmark not in (None, settings.benchmark):
-            source = data_path if given is None else "the data given"
-            raise ValueError(f"{source} holds {data.benchmark} data, but the run is for {settings.benchmark}.")
+            raise ValueError(f"the data given hold {data.benchmark} data, but the run is for {settings.benchmark}.")
     else:
         logger.info("collecting %s data", settings.benchmark)
         data = collect_transitions(settings.benchmark, settings.n_transitions, seed=settings.seed, progress=progress)
     data.save(target)
+    return data
+
+
+def _given_data(settings: ExperimentSettings, data_path: str | Path, options: Mapping[str, Any]) -> Transitions:
+    """``--data`` read as data of the run's benchmark."""
+    data = Transitions.load(data_path, **options, benchmark=settings.benchmark)
+    if data.benchmark not in (None, settings.benchmark):
+        raise ValueError(f"{data_path} holds {data.benchmark} data, but the run is for {settings.benchmark}.")
     return data
 
 
@@ -255,7 +268,7 @@ def _model(
         return load_model(target)
     if given is not None or model_path is not None:
         model = given if given is not None else load_model(model_path)
-        check_model_matches_data(model, data, str(model_path) if given is None else "the model given")
+        check_model_matches_data(model, data, str(model_path) if model_path is not None else "the model given")
     else:
         logger.info("fitting the %s world model", settings.world_model)
         options = world_model_options(settings.world_model, data, settings.model_options(), progress=progress)

@@ -80,4 +80,9 @@ def load_model(directory: str | Path, **kwargs: Any) -> WorldModel:
     ``kwargs`` (such as ``device="cpu"``) go to the class's ``load``.
     """
     metadata = read_metadata(directory)
-    return model_class(metadata["class"]).load(directory, **kwargs)
+    try:
+        return model_class(metadata["class"]).load(directory, **kwargs)
+    except ValueError as error:  # say which model, once
+        if str(directory) in str(error):
+            raise
+        raise ValueError(f"{directory}: {error}") from error

@@ -98,15 +98,22 @@ def load_stack(
     Raises:
         ValueError: a saved layer's shape does not match ``hidden_sizes``.
     """
+    # The shapes first: model.json's hidden_sizes may ask for more than weights.pt holds (a
+    # 10^9-unit layer), and nothing is allocated until the stored tensors say the same.
+    widths = [n_inputs, *hidden_sizes, 1]
+    for index, (fan_in, fan_out) in enumerate(zip(widths[:-1], widths[1:])):
+        stored = tensors.get(f"{prefix}.weight.{index}")
+        expected = (n_nets, fan_out, fan_in)
+        if stored is None or tuple(stored.shape) != expected:
+            found = "no such tensor" if stored is None else f"shape {tuple(stored.shape)}"
+            raise ValueError(f"saved {prefix} layer {index} has {found}, expected {expected} from the saved "
+                             f"hidden_sizes {tuple(hidden_sizes)[:8]}; the model files do not belong together.")
+    if f"{prefix}.weight.{len(widths) - 1}" in tensors:
+        raise ValueError(f"weights.pt holds more {prefix} layers than the saved hidden_sizes "
+                         f"{tuple(hidden_sizes)[:8]}; the model files do not belong together.")
     stack = StackedMLPs(n_inputs, n_nets, hidden_sizes, device=device)
     with torch.no_grad():
         for index, (weight, bias) in enumerate(zip(stack.weights, stack.biases)):
-            stored_weight = tensors[f"{prefix}.weight.{index}"]
-            if stored_weight.shape != weight.shape:
-                raise ValueError(
-                    f"saved {prefix} layer {index} has shape {tuple(stored_weight.shape)}, expected "
-                    f"{tuple(weight.shape)} from the saved hidden_sizes {tuple(hidden_sizes)}."
-                )
-            weight.copy_(stored_weight)
+            weight.copy_(tensors[f"{prefix}.weight.{index}"])
             bias.copy_(tensors[f"{prefix}.bias.{index}"])
     return stack

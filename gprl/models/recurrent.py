@@ -28,6 +28,7 @@ from torch import nn
 
 from gprl.envs.industrial_benchmark import IB_OBSERVATION_NAMES, apply_action_to_observation, ib_reward
 from gprl.exceptions import NotFittedError
+from gprl.limits import check_limit
 from gprl.models.base import StepResult, data_spaces, set_data_spaces
 from gprl.models.serialization import read_model, save_model, saved_parameters
 from gprl.models.training import (
@@ -184,6 +185,7 @@ class RecurrentWorldModel:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}.")
+        check_limit("history", int(self.history), "history")  # every start state holds a window
 
     def _set_spaces(self, transitions: Transitions) -> None:
         names = tuple(transitions.state_names)
@@ -335,10 +337,12 @@ class RecurrentWorldModel:
         """Rebuild a model written by :meth:`save` (weights-only ``torch.load``)."""
         metadata, tensors = read_model(directory, cls.registry_name)
         model = cls(**{**saved_parameters(metadata, cls, directory), "device": device})
+        model._check_parameters()
         set_data_spaces(model, metadata)
         model.observation_mean_ = tensors["observation_mean"].numpy()
         model.observation_std_ = tensors["observation_std"].numpy()
         model.change_std_ = tensors["change_std"].numpy()
+        _check_stored_sizes(tensors, model.hidden_size, model.head_size)
         model.nets_ = nn.ModuleList(
             SequencePredictor(len(HISTORY_FEATURES[name]), 6, model.hidden_size, model.head_size) for name in PREDICTED
         )
@@ -374,3 +378,17 @@ def mean_over_parts(losses: Any, tensors: tuple[torch.Tensor, ...], size: int = 
         part = tuple(tensor[start : start + size] for tensor in tensors)
         total += losses(part) * len(part[0])
     return total / n_rows
+
+
+def _check_stored_sizes(tensors: dict[str, torch.Tensor], hidden_size: int, head_size: int) -> None:
+    """Refuse a model.json whose net sizes are not the stored weights' before the nets are built:
+    a few bytes of JSON could otherwise ask for a 10^9-unit GRU."""
+    for net in range(len(PREDICTED)):
+        for name, expected in ((f"nets.{net}.gru.weight_hh_l0", (3 * hidden_size, hidden_size)),
+                               (f"nets.{net}.head.2.weight", (1, head_size))):
+            stored = tensors.get(name)
+            if stored is None or tuple(stored.shape) != expected:
+                found = "no such tensor" if stored is None else f"shape {tuple(stored.shape)}"
+                raise ValueError(f"weights.pt's {name} has {found}, expected {expected} from the saved "
+                                 f"hidden_size {hidden_size} and head_size {head_size}; the model files do not "
+                                 "belong together.")

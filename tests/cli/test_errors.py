@@ -164,3 +164,23 @@ def test_a_sidecar_asking_for_huge_physics_is_refused_when_read(tmp_path, capsys
     err = one_line_error(capsys)
     assert err.startswith(f"gprl fit: error: {path}: env_kwargs: {key} is ") and limit in err
     assert time.perf_counter() - started < 10 and not (tmp_path / "m").exists()
+
+
+def test_a_model_json_asking_for_a_huge_net_is_refused_before_anything_is_allocated(tmp_path, capsys) -> None:
+    import gprl
+
+    data = gprl.collect_transitions("gprl/MountainCar-v0", 600, seed=0, progress=False)
+    model_dir = tmp_path / "model"
+    gprl.MLPWorldModel(seed=0, max_epochs=1, progress=False).fit(data).save(model_dir)
+    metadata = json.loads((model_dir / "model.json").read_text())
+    for sizes, message in (([10**9], "expected (2, 1000000000, 3)"), ([10] * 100_000, "saved dynamics layer 3")):
+        (model_dir / "model.json").write_text(json.dumps({**metadata, "parameters": {
+            **metadata["parameters"], "hidden_sizes": sizes}}))
+        out = tmp_path / f"run-{len(sizes)}"
+        started = time.perf_counter()
+        assert main(["run", "mountain-car", "--scale", "smoke", "--model", str(model_dir), "--out", str(out),
+                     "--no-progress"]) == 2
+        err = one_line_error(capsys)
+        assert err.startswith(f"gprl run: error: {model_dir}: ") and message in err and "do not belong together" in err
+        assert time.perf_counter() - started < 10
+        assert not (out / "config.json").exists()  # a bad input leaves no run behind: the same --out works next

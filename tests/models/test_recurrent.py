@@ -129,6 +129,22 @@ def test_save_load_round_trip_gives_identical_steps(ib_model, ib_data, tmp_path)
         assert torch.equal(original, restored)
 
 
+@pytest.mark.parametrize("name, value, message", [
+    ("hidden_size", 10**9, "gru.weight_hh_l0 has shape (48, 16), expected (3000000000, 1000000000)"),
+    ("head_size", 10**9, "head.2.weight has shape (1, 16), expected (1, 1000000000)"),
+    ("history", 10**9, "history is 1,000,000,000, more than the limit of 1,000 lags"),
+])
+def test_a_model_json_asking_for_huge_nets_or_windows_is_refused_before_building_them(ib_model, tmp_path, name,
+                                                                                       value, message):
+    ib_model.save(tmp_path)
+    metadata = json.loads((tmp_path / "model.json").read_text())
+    metadata["parameters"][name] = value
+    (tmp_path / "model.json").write_text(json.dumps(metadata))
+    with pytest.raises(ValueError, match=re.escape(message)) as error:
+        load_model(tmp_path)
+    assert str(error.value).startswith(str(tmp_path))
+
+
 def test_recurrent_model_rejects_data_without_ib_observations(tiny_transitions):
     with pytest.raises(ValueError, match=re.escape("use MLPWorldModel for other data")):
         RecurrentWorldModel(history=2).fit(tiny_transitions, validation=tiny_transitions)
