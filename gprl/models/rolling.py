@@ -22,6 +22,8 @@ rolling model remembers beyond 30 steps.
 
 from __future__ import annotations
 
+import copy
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import pandas as pd
@@ -30,7 +32,8 @@ import torch
 from gprl.envs.industrial_benchmark import ib_reward
 from gprl.models.base import StepResult
 from gprl.models.free_run import free_run_sequences
-from gprl.models.recurrent import PREDICTED, RecurrentWorldModel, mean_over_parts
+from gprl.models.fused import BACKENDS, _resolve_backend
+from gprl.models.recurrent import HISTORY_FEATURES, PREDICTED, RecurrentWorldModel, mean_over_parts
 from gprl.models.training import train_with_early_stopping
 
 if TYPE_CHECKING:
@@ -49,6 +52,12 @@ class RollingWorldModel(RecurrentWorldModel):
             ``"one_step"``: the windowed model's one-step training.
         free_run_steps: free-running steps after the warm-up window in each training sequence.
         sequence_stride: rows between the starts of consecutive training sequences.
+        kernel_backend: ``"auto"`` (the compiled numba step of :mod:`gprl.models.rolling_kernel`
+            on the CPU when numba is installed, else torch), ``"compiled"`` or ``"torch"``. The
+            two agree to float32 rounding; v, g, h and the rewards bit for bit.
+
+    Attributes (after ``fit`` or ``load``), besides the windowed model's:
+        kernel_backend_: the step in use, ``"compiled"`` or ``"torch"``.
 
     Its states are ``(batch, history * 6 + 2 * hidden_size)`` (see the module docstring);
     build them from observation windows with :meth:`rollout_states`.
@@ -75,6 +84,7 @@ class RollingWorldModel(RecurrentWorldModel):
         training: str = "free_run",
         free_run_steps: int = 50,
         sequence_stride: int = 5,
+        kernel_backend: str = "auto",
     ) -> None:
         super().__init__(history=history, hidden_size=hidden_size, head_size=head_size, max_epochs=max_epochs,
                          batch_size=batch_size, learning_rate=learning_rate, patience=patience, seed=seed,
@@ -82,15 +92,59 @@ class RollingWorldModel(RecurrentWorldModel):
         self.training = training
         self.free_run_steps = free_run_steps
         self.sequence_stride = sequence_stride
+        self.kernel_backend = kernel_backend
 
     def _check_parameters(self) -> None:
         super()._check_parameters()
+        if self.kernel_backend not in BACKENDS:
+            raise ValueError(f"kernel_backend must be one of {list(BACKENDS)}, got {self.kernel_backend!r}.")
+        _resolve_backend(self.kernel_backend, self.device)  # compiled on a GPU, or without numba: say so now
         if self.training not in TRAINING_CHOICES:
             raise ValueError(f"training must be one of {', '.join(map(repr, TRAINING_CHOICES))}, got {self.training!r}.")
         for name in ("free_run_steps", "sequence_stride"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be a positive int, got {value!r}.")
+
+    def fit(
+        self,
+        transitions: Transitions,
+        validation: Transitions | None = None,
+        generalisation: Transitions | None = None,
+    ) -> RollingWorldModel:
+        """Train as :meth:`RecurrentWorldModel.fit <gprl.models.recurrent.RecurrentWorldModel.fit>`
+        does, then build the step kernel on the final weights."""
+        self._compiled_step = None  # the nets change while training: torch steps until they are final
+        super().fit(transitions, validation, generalisation)
+        self._build_kernel()
+        return self
+
+    def _build_kernel(self) -> None:
+        self.kernel_backend_ = _resolve_backend(self.kernel_backend, self.device)
+        self._compiled_step = None
+        if self.kernel_backend_ == "compiled":
+            from gprl.models.rolling_kernel import CompiledRollingStep  # imports numba
+
+            self._compiled_step = CompiledRollingStep(self)
+
+    def with_kernel_backend(self, backend: str) -> RollingWorldModel:
+        """A copy that shares the trained nets but steps with another kernel backend.
+
+        For benchmarks and for checking one backend against the other on the same model.
+        """
+        self._check_fitted("with_kernel_backend")
+        twin = copy.copy(self)
+        twin.kernel_backend = backend
+        twin._check_parameters()
+        twin._build_kernel()
+        return twin
+
+    @classmethod
+    def load(cls, directory: str | Path, *, device: str | torch.device = "cpu") -> RollingWorldModel:
+        """Rebuild a model written by :meth:`save`, with the kernel backend it was saved with."""
+        model = super().load(directory, device=device)
+        model._build_kernel()
+        return model
 
     def _train(self, train: Transitions, validation: Transitions, generator: torch.Generator) -> pd.DataFrame:
         """``"free_run"``: warm up on ``history`` observed steps, then ``free_run_steps`` steps
@@ -128,7 +182,28 @@ class RollingWorldModel(RecurrentWorldModel):
 
     def get_params(self) -> dict[str, Any]:
         return {**super().get_params(), "training": self.training, "free_run_steps": self.free_run_steps,
-                "sequence_stride": self.sequence_stride}
+                "sequence_stride": self.sequence_stride, "kernel_backend": self.kernel_backend}
+
+    @property
+    def flops_per_row(self) -> int:
+        """Floating-point operations of one row's step, counted from the layer sizes.
+
+        Two per weight (a multiply and an add), one per bias and one per element-wise
+        operation, a sigmoid or tanh counting as one; the window shift is a copy and counts
+        nothing. With the default sizes 6,186, of which 5,600 are the weights'.
+        """
+        hidden, head = self.hidden_size, self.head_size
+        n_context = 6  # the 3 actions and the 3 steerings after them
+        flops = 0
+        for name in PREDICTED:
+            n_inputs = len(HISTORY_FEATURES[name])
+            flops += 2 * 3 * hidden * (n_inputs + hidden) + 2 * 3 * hidden  # gate weights; bias_ih, bias_hh
+            flops += 3 * hidden + 6 * hidden  # sigmoid, sigmoid, tanh; r * (.) + (.), (1 - z) * n + z * h
+            flops += 2 * head * (hidden + n_context) + head + head  # first layer with bias, ReLU
+            flops += 2 * head + 1  # output layer with bias
+        # action clip (3 x 2) and move (3 x 3), context normalisation (3 x 2), change scaling and add (2 x 2),
+        # the GRU inputs' normalisation (6 x 2), the reward (3)
+        return flops + 6 + 9 + 6 + 4 + 12 + 3
 
     @property
     def state_width(self) -> int:
@@ -157,7 +232,13 @@ class RollingWorldModel(RecurrentWorldModel):
         """
         self._check_fitted("step")
         states, actions = self._check_rolling_batch(states, actions)
-        n_rows, width = len(states), self.history * len(self.state_names)
+        n_rows = len(states)
+        terminals = torch.zeros(n_rows, dtype=torch.bool, device=self.device)
+        compiled = getattr(self, "_compiled_step", None)
+        if compiled is not None:  # clips the actions itself
+            next_states, rewards = compiled(states.detach().contiguous(), actions.detach().contiguous())
+            return StepResult(next_states, rewards, terminals)
+        width = self.history * len(self.state_names)
         next_states = torch.empty_like(states)
         with torch.no_grad():
             actions = torch.maximum(torch.minimum(actions, self._action_high), self._action_low)
@@ -166,7 +247,7 @@ class RollingWorldModel(RecurrentWorldModel):
                 next_states[start:stop] = self._advance(states[start:stop], actions[start:stop], width)
             newest = next_states[:, : len(self.state_names)].index_select(1, self._canonical)
             rewards = ib_reward(newest)
-        return StepResult(next_states, rewards, torch.zeros(n_rows, dtype=torch.bool, device=self.device))
+        return StepResult(next_states, rewards, terminals)
 
     def _advance(self, states: torch.Tensor, actions: torch.Tensor, width: int) -> torch.Tensor:
         n_states = len(self.state_names)

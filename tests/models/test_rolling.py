@@ -34,6 +34,7 @@ def models(ib_data):
 
 def test_the_first_step_from_a_window_is_the_windowed_models(models, ib_data):
     rolling, windowed = models
+    rolling = rolling.with_kernel_backend("torch")  # the same torch operations: the same bits
     windows = torch.as_tensor(ib_data.history_windows(HISTORY)[:200], dtype=torch.float32)
     actions = torch.as_tensor(np.random.default_rng(0).uniform(-1, 1, (200, 3)), dtype=torch.float32)
     expected = windowed.step(windows, actions)
