@@ -139,7 +139,7 @@ def _kernel(history: int, hidden_size: int, head_size: int) -> Any:
     unit_low, unit_high = np.float32(-1.0), np.float32(1.0)
     steering_low, steering_high = np.float32(0.0), np.float32(100.0)
 
-    @njit(parallel=True, fastmath=_FAST_MATH, cache=True, nogil=True)
+    @njit(parallel=True, fastmath=_FAST_MATH, error_model="numpy", cache=True, nogil=True)
     def rolling_step(states, actions, action_low, action_high, columns, steps, costs, mean, std, change_std,
                      features, gru, head, output_bias, out, rewards):
         n_rows = states.shape[0]
@@ -284,11 +284,9 @@ def _math_helpers() -> tuple[Any, ...]:
 
         Arguments are clamped to [-87, 88] (a NaN stays NaN: comparisons with it are false).
         """
-        x = low if x < low else x
-        x = high if x > high else x
-        finite = x if x == x else zero  # n must be a number; r carries a NaN through
-        n = np.floor(finite * log2e + half)
-        r = (x - n * ln2_high) - n * ln2_low
+        clamped = min(max(x, low), high)  # a NaN stays NaN (see clip) and carries through r ...
+        n = np.floor(min(max(low, x), high) * log2e + half)  # ... but n must be a number: low for a NaN
+        r = (clamped - n * ln2_high) - n * ln2_low
         polynomial = ((((((c7 * r + c6) * r + c5) * r + c4) * r + c3) * r + c2) * r + c1) * r + c0
         return polynomial * float_from_bits((np.int32(n) + bias) << shift)
 
@@ -305,13 +303,16 @@ def _math_helpers() -> tuple[Any, ...]:
     @njit(inline="always")
     def relu(value: float) -> float:
         """max(value, 0) like torch.relu: a NaN stays NaN."""
-        return zero if value < zero else value
+        return max(value, zero)
 
     @njit(inline="always")
     def clip(value: float, low: float, high: float) -> float:
-        """``value`` clipped to [low, high] like torch.clamp: a NaN stays NaN."""
-        value = low if value < low else value
-        return high if value > high else value
+        """``value`` clipped to [low, high] like torch.clamp: a NaN stays NaN.
+
+        As with Python's ``max`` and ``min``, which numba follows, a later argument replaces
+        the first only when it is greater (smaller), and no comparison with a NaN is true.
+        """
+        return min(max(value, low), high)
 
     @njit(inline="always")
     def steer(steering: float, action: float, step: float, unit_low: float, unit_high: float,
