@@ -108,8 +108,10 @@ class CompiledRollingStep:
 
         configure_numba_layer()  # before set_num_threads: that launches the workers
         numba.set_num_threads(max(1, min(kernel_threads(), numba.config.NUMBA_NUM_THREADS)))
-        next_states = torch.empty_like(states)
-        rewards = torch.empty(len(states), dtype=torch.float32)
+        # Allocated by numpy, which asks Linux for huge pages on large arrays (madvise): the kernel's
+        # first touch of a fresh 10^6-row result took 0.08 s instead of 0.36 s with torch's 4 KiB pages.
+        next_states = torch.from_numpy(np.empty(tuple(states.shape), dtype=np.float32))
+        rewards = torch.from_numpy(np.empty(len(states), dtype=np.float32))
         if len(states) == 0:
             return next_states, rewards
         _kernel(self.history, self.hidden_size, self.head_size)(
