@@ -3,9 +3,10 @@
 Both backends step the same model (``with_kernel_backend``) on the same ``--rows`` model
 states, built from real IB windows, under uniform random actions; they are timed in
 alternating rounds, so that a slow spell of the machine hits both, and each reports its best
-round. The floor beside them is what any step that returns a new state tensor pays: a fresh
-tensor of that size filled with a copy of the states (page faults plus reading and writing
-every number once). FLOPs per row are counted from the layer sizes
+round. Beside them, what the torch step pays for its result tensor alone: a fresh
+``torch.empty_like`` of the states filled with a copy of them (page faults, then every number
+read and written once; the compiled step allocates through numpy, on huge pages, and pays
+about a quarter of that). FLOPs per row are counted from the layer sizes
 (:attr:`RollingWorldModel.flops_per_row <gprl.models.rolling.RollingWorldModel.flops_per_row>`).
 One JSON line::
 

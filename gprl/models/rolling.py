@@ -18,6 +18,18 @@ The nets are the windowed model's (:class:`~gprl.models.recurrent.SequencePredic
 the hidden state after the newest observation of a window is the same in both models, so
 their first step from a start window is identical, and later steps differ only in that the
 rolling model remembers beyond 30 steps.
+
+Where the time goes. A step's arithmetic is small, 6,186 FLOPs per row with the default
+sizes (:attr:`~RollingWorldModel.flops_per_row`: two one-step GRU cells and two ReLU heads),
+but each row's state is 848 bytes, 85 % of it the window, which is only shifted. Through
+torch the step is some forty small operations per chunk, each writing a chunk-sized
+intermediate, then the copy of the window, then a fresh result tensor whose pages the CPU
+faults in on first touch: 0.91 s per 10^6 rows on the 2-core development machine, of which
+0.36 s is filling the fresh tensor alone. On the CPU the default ``kernel_backend="auto"``
+runs the compiled step of :mod:`gprl.models.rolling_kernel` instead: one pass per block of
+rows, each state row read and each result row written once, the result on huge pages;
+0.22 s per 10^6 rows (x4.1; ``benchmarks/rolling_model_speed.py``, best of alternating
+rounds, 2 threads).
 """
 
 from __future__ import annotations

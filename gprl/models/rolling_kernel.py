@@ -7,7 +7,10 @@ shifted window; per-op overhead and memory traffic, not arithmetic, set its pace
 numba compiles one loop nest that takes a block of rows through everything the step does
 (action clipping and application, both heads, the new observation, both GRU cells, the
 window shift, the reward) while the block's intermediates stay in cache: each state row is
-read once and each next-state row written once.
+read once and each next-state row written once. On the 2-core development machine (AVX2,
+10^6 rows, 2 threads) the step took 0.22 s this way against 0.91 s through torch, measured
+alternately in one run (``benchmarks/rolling_model_speed.py``): 27 GFLOP/s of the model's
+own arithmetic, which takes most of that time (copying the states alone takes 0.05 s).
 
 The layout follows :mod:`gprl.models.compiled_kernel`: scratch is feature-major, the loops
 over a block's rows are innermost so that LLVM vectorises them, layer sizes are compile-time

@@ -68,6 +68,7 @@ def test_compiled_step_matches_torch_on_random_states_and_actions(backends, ib_d
     actions = 1.5 * (2.0 * torch.rand(n_rows, 3, generator=generator) - 1.0)  # a third outside [-1, 1]
     result, expected = compiled.step(states, actions), reference.step(states, actions)
     assert result.next_states.dtype == torch.float32 and result.next_states.shape == states.shape
+    assert result.next_states.is_contiguous() and result.rewards.shape == (n_rows,)
     width = HISTORY * 6
     assert torch.equal(result.next_states[:, 6:width], states[:, : width - 6])  # the shifted window: a copy
     assert torch.equal(result.next_states[:, :4], expected.next_states[:, :4])  # p carried, v, g, h moved exactly
