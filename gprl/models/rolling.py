@@ -241,6 +241,8 @@ class RollingWorldModel(RecurrentWorldModel):
         v, g and h move by the action exactly, p is carried, f and c change by what each
         net's head predicts from its hidden state and the action; each GRU then reads the
         new observation. Rewards are −c − 3f of the new observation; the IB never ends.
+        Runs the compiled kernel when ``kernel_backend_`` is ``"compiled"``, else torch in
+        chunks of ``chunk_size`` rows.
         """
         self._check_fitted("step")
         states, actions = self._check_rolling_batch(states, actions)

@@ -73,9 +73,7 @@ class CompiledRollingStep:
         self._copy_weights(model)
 
     def _copy_weights(self, model: RollingWorldModel) -> None:
-        """Pack each net's parameters, one row per unit (see :func:`_kernel` for the slots).
-
-        """
+        """Pack each net's parameters, one row per unit (the slots: :func:`_gru_slots`, :func:`_head_slots`)."""
         hidden, n_nets, n_head = self.hidden_size, len(model.nets_), self.head_size
         self.features = np.full((n_nets, N_OBSERVATIONS), -1, dtype=np.int64)  # -1: a zero input
         self.gru = np.zeros((n_nets, hidden, _gru_slots(hidden)), dtype=np.float32)
@@ -87,7 +85,7 @@ class CompiledRollingStep:
             gru, first, last = module.gru, module.head[0], module.head[2]
             n_features = len(features)
             self.features[net, :n_features] = features.cpu().numpy()
-            cell = self.gru[net, :hidden]
+            cell = self.gru[net]
             input_bias, hidden_bias = numpy(gru.bias_ih_l0).reshape(3, hidden), numpy(gru.bias_hh_l0).reshape(3, hidden)
             cell[:, 0:2] = (input_bias[:2] + hidden_bias[:2]).T  # r and z: one bias each
             cell[:, 2], cell[:, 3] = input_bias[2], hidden_bias[2]  # n: apart, r multiplies one
@@ -97,7 +95,7 @@ class CompiledRollingStep:
                 offset = inputs + gate * N_OBSERVATIONS
                 cell[:, offset : offset + n_features] = input_weights[gate]
                 cell[:, recurrent + gate * hidden : recurrent + (gate + 1) * hidden] = hidden_weights[gate]
-            units = self.head[net, :n_head]
+            units = self.head[net]
             units[:, 0], units[:, 1] = numpy(first.bias), numpy(last.weight)[0]
             units[:, 2:] = numpy(first.weight)  # hidden state, then context
             self.output_bias[net] = numpy(last.bias)[0]
@@ -246,8 +244,8 @@ def _head_slots(hidden_size: int) -> int:
 def _math_helpers() -> tuple[Any, ...]:
     """The kernel's scalar helpers, inlined into it by numba (``inline="always"``).
 
-    Left to LLVM's inliner, the calls stayed calls in the full kernel and the GRU loop ran
-    scalar, four times slower (measured). Inlined, they take the kernel's fast-math flags.
+    Compiled as functions of their own, they left the full kernel's GRU loop scalar, four
+    times slower (measured). Inlined, they take the kernel's fast-math flags.
     """
     from llvmlite import ir
     from numba import njit, types
