@@ -98,8 +98,8 @@ def test_compiled_step_of_a_model_with_its_columns_in_another_order(ib_data):
     order = ("c", "h", "p", "f", "v", "g")
     shuffled = Transitions.from_frame(
         ib_data.frame, state_names=order, action_names=ib_data.action_names, action_low=ib_data.action_low,
-        action_high=ib_data.action_high, benchmark=ib_data.benchmark, env_kwargs=ib_data.env_kwargs,
-        history=ib_data.history)
+        action_high=ib_data.action_high, history=ib_data.history)  # no benchmark: it would restore its order
+    assert tuple(shuffled.state_names) == order
     model = RollingWorldModel(history=HISTORY, max_epochs=1, seed=0, progress=False).fit(shuffled)
     compiled, reference = model.with_kernel_backend("compiled"), model.with_kernel_backend("torch")
     windows = torch.as_tensor(shuffled.history_windows(HISTORY)[:500], dtype=torch.float32)
