@@ -84,6 +84,7 @@ class InputColumns:
         self.device = device
         self.columns = self._columns_of(self.variable_names)
         self.normalization = self._check_normalization(normalization)
+        self._table: tuple[np.ndarray, np.ndarray | None, np.ndarray | None] | None = None
         # The common Markov case reads every state as it is: no gather, no arithmetic.
         self.are_states = self.normalization is None and self.columns.tolist() == list(
             range(len(self.state_names) * max(self.history, 1))
@@ -99,6 +100,18 @@ class InputColumns:
             mean, std = self.normalization
             inputs = (inputs - mean) / std
         return inputs
+
+    def column_table(self) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """Per policy input: its flat column of a state, and its mean and std (float32; None
+        without normalisation), for a compiled kernel that builds the inputs it needs only."""
+        if self._table is None:
+            source = self.columns.cpu().numpy().astype(np.int64)
+            if self.normalization is None:
+                self._table = (source, None, None)
+            else:
+                mean, std = (part.cpu().numpy().astype(np.float32) for part in self.normalization)
+                self._table = (source, mean, std)
+        return self._table
 
     def _columns_of(self, names: Sequence[str]) -> torch.Tensor:
         """Flat index into a state (``var``) or window (``lag * n_states + var``) per input name."""

@@ -101,6 +101,7 @@ class TreePrograms:
         self._level_stops = np.searchsorted(levels, np.arange(tables.n_levels), side="right")
         self._blocks = self._external_blocks()
         self._tree_rows = torch.as_tensor(tree_rows, dtype=torch.long)
+        self._used_inputs: np.ndarray | None = None
         # Output tree i is tree i % (n_trees / n_groups) of its group (outputs are slab-major).
         self._output_rows = np.ascontiguousarray(tree_rows, dtype=np.int64)
         self._output_groups = np.ascontiguousarray(program_group[tables.tree_program[tree_rows]], dtype=np.int64)
@@ -134,29 +135,34 @@ class TreePrograms:
         n_groups, n_rows = int(inputs.shape[0]), int(inputs.shape[1])
         rows = inputs.detach().to(device="cpu", dtype=torch.float32).reshape(n_groups * n_rows, self.n_inputs)
         starts = np.arange(n_groups, dtype=np.int64) * n_rows
-        sink = self._run(rows.contiguous(), starts, np.full(n_groups, n_rows, dtype=np.int64), n_rows)
+        sink = self._run(rows.contiguous().numpy(), starts, np.full(n_groups, n_rows, dtype=np.int64), n_rows)
         return sink.index_select(0, self._tree_rows)
 
-    def evaluate_segments(self, inputs: torch.Tensor, starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    def evaluate_segments(self, inputs: torch.Tensor | np.ndarray, starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
         """The trees' outputs where group ``g`` reads only rows ``starts[g] : starts[g] + counts[g]``.
 
         The rows of a rollout whose live rows are stored policy by policy
         (:mod:`gprl.search.segment_rollout`): no work on rows that have finished.
 
         Args:
-            inputs: ``(n_rows, n_inputs)``; the groups' segments cover every row once.
+            inputs: ``(n_rows, n_inputs)``; the groups' segments cover every row once. A
+                float32 numpy array is read in place, whatever its strides (a transposed
+                column-major array, say, in which only :attr:`used_inputs` are filled).
             starts, counts: ``(n_groups,)`` int64.
 
         Returns:
             ``(n_rows, n_trees // n_groups)`` float32: row ``starts[g] + r`` holds the
             outputs of group ``g``'s trees, in their order, at its ``r``-th row.
         """
-        if inputs.dim() != 2 or inputs.shape[1] != self.n_inputs or self.n_trees % max(self.n_groups, 1):
+        if inputs.ndim != 2 or inputs.shape[1] != self.n_inputs or self.n_trees % max(self.n_groups, 1):
             raise ValueError(f"inputs must have shape (n_rows, {self.n_inputs}) and every group as many trees; "
                              f"got {tuple(inputs.shape)} for {self.n_trees} trees in {self.n_groups} groups.")
         starts = np.ascontiguousarray(starts, dtype=np.int64)
         counts = np.ascontiguousarray(counts, dtype=np.int64)
-        rows = inputs.detach().to(device="cpu", dtype=torch.float32).contiguous()
+        if isinstance(inputs, np.ndarray) and inputs.dtype == np.float32:
+            rows = inputs
+        else:
+            rows = torch.as_tensor(inputs).detach().to(device="cpu", dtype=torch.float32).contiguous().numpy()
         width = int(counts.max()) if len(counts) else 0
         outputs = np.empty((len(rows), self.n_trees // max(self.n_groups, 1)), dtype=np.float32)
         if width and len(self.programs):
@@ -164,7 +170,15 @@ class TreePrograms:
             _scatter_kernel()(sink.numpy(), self._output_rows, self._output_groups, starts, counts, outputs)
         return outputs
 
-    def _run(self, rows: torch.Tensor, starts: np.ndarray, counts: np.ndarray, width: int) -> torch.Tensor:
+    @property
+    def used_inputs(self) -> np.ndarray:
+        """The input columns some tree reads (sorted): a rollout need build no others."""
+        if self._used_inputs is None:
+            code = self.tables.code
+            self._used_inputs = np.unique(code[code[:, 0] == VARIABLE, 2]).astype(np.int64)
+        return self._used_inputs
+
+    def _run(self, rows: np.ndarray, starts: np.ndarray, counts: np.ndarray, width: int) -> torch.Tensor:
         """Run every program on its group's rows; the sink, ``(n_sink_rows, width)``.
 
         A group with fewer than ``width`` rows leaves the rest of its sink rows unset; an
@@ -182,7 +196,7 @@ class TreePrograms:
             start = 0
             for level, stop in enumerate(self._level_stops):
                 if stop > start:
-                    kernel(rows.numpy(), starts, counts, tables.code, tables.constants, tables.program_start,
+                    kernel(rows, starts, counts, tables.code, tables.constants, tables.program_start,
                            tables.program_stop, tables.program_root, tables.program_sink, self.program_group,
                            self.programs[start:stop], tables.widest, np.float32(tables.epsilon),
                            values.numpy(), sink.numpy())

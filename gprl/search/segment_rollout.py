@@ -64,7 +64,8 @@ def run_segments(rollout: PopulationRollout, population: Any, n_policies: int,
         n_live = len(global_rows)
         rows = torch.from_numpy(states)
         started = time.perf_counter()
-        actions = population.evaluate_segments(rollout.inputs(rows.view(1, n_live, *state_shape))[0], starts, counts)
+        actions = population.evaluate_segments(_policy_inputs(rollout, population, states, state_shape),
+                                               starts, counts)
         stats.seconds_interpreter += time.perf_counter() - started
         bad = _clip_kernel()(actions, low, high)
         next_states, rewards, terminals = rollout._step(rows.view(n_live, *state_shape), torch.from_numpy(actions))
@@ -95,6 +96,53 @@ def run_segments(rollout: PopulationRollout, population: Any, n_policies: int,
             starts, counts, policies = starts[kept], counts[kept], policies[kept]
             stats.seconds_compile += time.perf_counter() - started
     return returns, invalid, pruned
+
+
+def _policy_inputs(rollout: PopulationRollout, population: Any, states: np.ndarray,
+                   state_shape: tuple[int, ...]) -> Any:
+    """The policies' inputs of the live rows: only the columns some tree reads, normalised as
+    :class:`~gprl.search.inputs.InputColumns` does (same float32 operations), column-major.
+
+    The Industrial Benchmark's policies can read 180 lagged variables; building and
+    normalising all of them for every row cost four times the world model's step.
+    """
+    used = getattr(population, "used_inputs", None)
+    table = getattr(rollout.inputs, "column_table", None)
+    if used is None or table is None:
+        return rollout.inputs(torch.from_numpy(states).view(1, len(states), *state_shape))[0]
+    source, mean, std = table()
+    columns = np.empty((len(source), len(states)), dtype=np.float32)  # unread columns stay unset
+    if mean is None:
+        _inputs_kernel()(states, used, source, np.zeros(0, np.float32), np.zeros(0, np.float32), False, columns)
+    else:
+        _inputs_kernel()(states, used, source, mean, std, True, columns)
+    return columns.T
+
+
+@lru_cache(maxsize=None)
+def _inputs_kernel() -> Any:
+    from numba import njit, prange
+
+    @njit(parallel=True, cache=True, nogil=True)
+    def inputs(states, used, source, mean, std, normalise, columns):
+        """``columns[c, r] = (states[r, source[c]] - mean[c]) / std[c]`` for the used ``c``."""
+        n_rows = states.shape[0]
+        block = 256
+        for start in prange((n_rows + block - 1) // block):
+            first, stop = start * block, min(n_rows, (start + 1) * block)
+            for item in range(used.shape[0]):
+                column = used[item]
+                k = source[column]
+                target = columns[column]
+                if normalise:
+                    m, s = mean[column], std[column]
+                    for r in range(first, stop):
+                        target[r] = (states[r, k] - m) / s
+                else:
+                    for r in range(first, stop):
+                        target[r] = states[r, k]
+
+    return inputs
 
 
 @lru_cache(maxsize=None)
