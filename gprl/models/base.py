@@ -36,6 +36,10 @@ class WorldModel(Protocol):
     a policy's lagged inputs are read); the rest is the model's own
     (:class:`~gprl.models.rolling.RollingWorldModel`).
 
+    A model whose ``step`` returns newly allocated next states every call (never a buffer it
+    writes again) may say so with ``step_returns_new_states = True``: rollouts then keep
+    them as the next step's input without a copy.
+
     An ensemble may expose ``members``, a sequence of world models of the same spaces: the
     search then scores each front entry on every member as well (``member_returns``,
     :mod:`gprl.search.member_returns`; ``gprl_plugins.ensemble`` is one).

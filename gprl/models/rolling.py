@@ -76,6 +76,7 @@ class RollingWorldModel(RecurrentWorldModel):
     """
 
     registry_name = "rolling"
+    step_returns_new_states = True  # both backends allocate each step's result (WorldModel's docs)
 
     # The parent's parameters are spelled out, not passed as **options: a saved model's
     # parameters are checked against this signature before the constructor sees them.

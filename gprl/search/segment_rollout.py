@@ -81,8 +81,10 @@ def run_segments(rollout: PopulationRollout, population: Any, n_policies: int,
                 alive = _drop_kernel()(pruned.numpy(), policies, starts, counts, keep, alive)
         if not alive.any():
             break
-        if np.array_equal(alive, counts):  # nothing finished (the IB never does): a plain copy
-            states = next_values.copy()  # the model may hand out a buffer it writes again next step
+        if np.array_equal(alive, counts):  # nothing finished (the IB never does): no compaction
+            # a model may hand out a buffer it writes again next step, unless it says otherwise
+            fresh = getattr(rollout.model, "step_returns_new_states", False) is True
+            states = next_values if fresh else next_values.copy()
             continue
         new_starts = np.zeros(len(alive), dtype=np.int64)
         np.cumsum(alive[:-1], out=new_starts[1:])

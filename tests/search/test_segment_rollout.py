@@ -79,8 +79,10 @@ def test_segment_rollouts_match_the_dense_block_bit_for_bit(model_class):
     assert first.stats.n_pruned > 0 and 1 <= first.n_nonfinite < len(population) - 10
 
 
-def test_segment_rollouts_match_on_a_history_model_with_two_actions():
+@pytest.mark.parametrize("fresh", [False, True])
+def test_segment_rollouts_match_on_a_history_model_with_two_actions(fresh):
     model = WindowModel()
+    model.step_returns_new_states = fresh  # torch.cat: it does; then no copy is made
     names = ("x_0", "y_0", "x_1", "y_1", "x_2", "y_2")
     primitive_set = default_primitive_set(names)
     rng = np.random.default_rng(5)
