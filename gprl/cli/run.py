@@ -141,7 +141,8 @@ def _run_locked(settings: ExperimentSettings, directory: Path, benchmark: Any, s
     data = _data(settings, directory, data_path, resume, progress, given=data, options=data_options)
     model = _model(settings, directory, data, model_path, resume, progress, given=model)
     if not (directory / INPUTS_FILE).is_file():
-        record_inputs(directory)
+        record_inputs(directory, data_path=None if data_path is None else Path(data_path),
+                      model_path=None if model_path is None else Path(model_path))
     resume_search = resume and (directory / "checkpoint.json").is_file()  # killed before its first checkpoint: start it
     search = GPRL(
         **settings.search_options(),

@@ -98,10 +98,14 @@ def content_digest(path: Path) -> str:
     return digest.hexdigest()
 
 
-def record_inputs(directory: Path) -> None:
-    """Digests of the run's data and model, as saved in the run directory."""
-    write_json_atomically(directory / INPUTS_FILE, {"data": content_digest(directory / "data.parquet"),
-                                                    "model": content_digest(directory / "model")})
+def record_inputs(directory: Path, *, data_path: Path | None = None, model_path: Path | None = None) -> None:
+    """Digests of the run's data and model as saved in the run directory, and of the files
+    given with ``--data`` and ``--model`` (a resume may name either copy)."""
+    digests = {"data": content_digest(directory / "data.parquet"), "model": content_digest(directory / "model")}
+    for label, given in (("data", data_path), ("model", model_path)):
+        if given is not None:
+            digests[f"given_{label}"] = content_digest(Path(given))
+    write_json_atomically(directory / INPUTS_FILE, digests)
 
 
 def check_resume(directory: Path, requested: dict[str, Any], saved: dict[str, Any], *,
@@ -118,7 +122,8 @@ def check_resume(directory: Path, requested: dict[str, Any], saved: dict[str, An
     inputs_file = directory / INPUTS_FILE
     stored = json.loads(inputs_file.read_text(encoding="utf-8")) if inputs_file.is_file() else {}
     for label, given in (("data", data_path), ("model", model_path)):
-        if given is not None and label in stored and content_digest(Path(given)) != stored[label]:
+        if given is not None and label in stored and content_digest(Path(given)) not in (
+                stored[label], stored.get(f"given_{label}")):
             raise ValueError(f"--resume: --{label} {given} is not the {label} this run was started on "
                              f"({directory / ('data.parquet' if label == 'data' else 'model')}); leave --{label} out "
                              "to continue with the run's own.")

@@ -102,3 +102,15 @@ def test_a_run_killed_before_its_first_checkpoint_resumes_without_collecting_aga
 def test_a_checkpoint_cannot_name_an_arbitrary_numpy_attribute() -> None:
     with pytest.raises(ValueError, match="names bit generator 'load'; expected one of PCG64"):
         restore_generator({"bit_generator": "load", "state": {}})
+
+
+def test_resume_accepts_the_data_file_the_run_was_started_on(tmp_path, capsys) -> None:
+    data = tmp_path / "mc.parquet"
+    assert main(["collect", "mountain-car", "--n-transitions", "600", "--seed", "2", "--out", str(data),
+                 "--no-progress"]) == 0
+    run = tmp_path / "run"
+    assert main([*RUN, "--out", str(run), "--data", str(data), "--n-generations", "1"]) == 0
+    capsys.readouterr()
+    for given in (data, run / "data.parquet"):  # the file given, or the run's own copy of it
+        assert main([*RUN, "--out", str(run), "--resume", "--data", str(given), "--n-generations", "2"]) == 0, \
+            error_of(capsys)
