@@ -58,15 +58,11 @@ def ib_late_run(*, quick: bool, seed: int) -> Any:
 
 def ib_paper_generation_record(run: Any, *, n_generations: int) -> dict[str, Any]:
     """Time ``n_generations`` generations of ``run`` and state the model step's FLOP floor."""
+    from gprl.cli.bench_paper import timed_generations
+
     stats = run.fitness.stats
     started = stats.as_dict()
-    seconds, evaluations, rows = [], [], []
-    for _ in range(n_generations):
-        before = (stats.n_evaluations, stats.n_pruned, stats.n_rows_stepped)
-        record = run.next_generation()
-        seconds.append(record.seconds)
-        evaluations.append(stats.n_evaluations - before[0] + stats.n_pruned - before[1])
-        rows.append(stats.n_rows_stepped - before[2])
+    seconds, evaluations, rows, _ = timed_generations(run, n_generations)
     peak = matmul_gflops()
     flops = rolling_model_flops_per_row(run.model)
     rows_per_generation = statistics.median(rows)

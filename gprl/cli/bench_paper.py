@@ -52,19 +52,26 @@ def late_run(benchmark: str, *, quick: bool, seed: int, evolve_generations: int,
     return run
 
 
+def timed_generations(run: Any, n_generations: int) -> tuple[list[float], list[int], list[int], list[int]]:
+    """Seconds, evaluations (pruned ones included), model rows and pruned proposals of each of
+    ``n_generations`` generations of ``run``."""
+    stats = run.fitness.stats
+    seconds, evaluations, rows, pruned = [], [], [], []
+    for _ in range(n_generations):
+        before = (stats.n_evaluations, stats.n_pruned, stats.n_rows_stepped)
+        seconds.append(run.next_generation().seconds)
+        evaluations.append(stats.n_evaluations - before[0] + stats.n_pruned - before[1])
+        pruned.append(stats.n_pruned - before[1])
+        rows.append(stats.n_rows_stepped - before[2])
+    return seconds, evaluations, rows, pruned
+
+
 def paper_generation_record(run: Any, *, evolved_generations: int, n_generations: int, naive_individuals: int,
                             naive_start_states: int) -> dict[str, Any]:
     """Time ``n_generations`` late generations and the naive DEAP approach on their population."""
     stats = run.fitness.stats
     started = stats.as_dict()
-    seconds, evaluations, rows, pruned = [], [], [], []
-    for _ in range(n_generations):
-        before = (stats.n_evaluations, stats.n_pruned, stats.n_rows_stepped)
-        record = run.next_generation()
-        seconds.append(record.seconds)
-        evaluations.append(stats.n_evaluations - before[0] + stats.n_pruned - before[1])
-        pruned.append(stats.n_pruned - before[1])
-        rows.append(stats.n_rows_stepped - before[2])
+    seconds, evaluations, rows, pruned = timed_generations(run, n_generations)
     sample = run.population[:naive_individuals]
     picks = np.random.default_rng(0).choice(len(run.start_states), size=min(naive_start_states, len(run.start_states)),
                                             replace=False)
