@@ -8,6 +8,7 @@ give the runs the local path gives, and gprl never imports Ray unless asked.
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import socket
 import subprocess
@@ -18,6 +19,10 @@ import pytest
 
 import gprl
 
+# Ray >= 2.61 turns token authentication on for local clusters and refuses to start or join one
+# without a token. These throwaway clusters listen on the loopback address only and run without
+# one; the setting must be in place before Ray is imported (the actors inherit it).
+os.environ.setdefault("RAY_AUTH_MODE", "disabled")
 ray = pytest.importorskip("ray")
 RAY = shutil.which("ray", path=str(Path(sys.executable).parent)) or shutil.which("ray")
 
@@ -34,8 +39,9 @@ def cluster_address():
     if RAY is None:
         pytest.skip("the ray command is not installed")
     port = _free_port()
-    started = subprocess.run([RAY, "start", "--head", f"--port={port}", "--num-cpus=2", "--include-dashboard=false",
-                              "--disable-usage-stats"], capture_output=True, text=True, timeout=120)
+    started = subprocess.run([RAY, "start", "--head", f"--port={port}", "--node-ip-address=127.0.0.1", "--num-cpus=2",
+                              "--include-dashboard=false", "--disable-usage-stats"],
+                             capture_output=True, text=True, timeout=120)
     assert started.returncode == 0, started.stderr[-2000:]
     address = f"127.0.0.1:{port}"
     yield address
