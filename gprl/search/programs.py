@@ -226,8 +226,10 @@ class TreePrograms:
         tree_slab = program_group[tables.tree_program[self.tree_rows]]
         kept = np.flatnonzero(tree_slab >= 0)
         kept = kept[np.argsort(tree_slab[kept], kind="stable")]
-        return TreePrograms(tables, programs=programs, externals=externals, tree_rows=self.tree_rows[kept],
-                            program_group=program_group, n_groups=len(groups))
+        subset = TreePrograms(tables, programs=programs, externals=externals, tree_rows=self.tree_rows[kept],
+                              program_group=program_group, n_groups=len(groups))
+        subset._used_inputs = self._used_inputs  # of the shared tables: a subset reads no others
+        return subset
 
 
 @dataclass(frozen=True)

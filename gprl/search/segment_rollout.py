@@ -76,7 +76,8 @@ def run_segments(rollout: PopulationRollout, population: Any, n_policies: int,
                                np.float64(rollout._discounts[step]), np.float64(rollout._tails[step]), keep)
         if prune and step + 1 < rollout.horizon:
             live = torch.zeros(n_policies, dtype=torch.float64)
-            live[torch.from_numpy(policies)] = torch.from_numpy(alive).to(torch.float64)
+            if rollout.max_reward != 0:  # the bound adds max_reward per live row only then
+                live[torch.from_numpy(policies)] = torch.from_numpy(alive).to(torch.float64)
             if rollout._mark_hopeless(returns, live, pruned, invalid, pruning, step):
                 alive = _drop_kernel()(pruned.numpy(), policies, starts, counts, keep, alive)
         if not alive.any():
