@@ -40,6 +40,13 @@ class WorldModel(Protocol):
     writes again) may say so with ``step_returns_new_states = True``: rollouts then keep
     them as the next step's input without a copy.
 
+    A model with such states whose ``step`` reads only the newest observation of the window
+    and shifts the rest by one lag may say so with ``shifts_window = True`` and define
+    ``step_newest(rows, actions) -> StepResult`` on rows ``[newest observation, the model's
+    own numbers]`` (``newest_width`` of them), returning the same numbers ``step`` gives for
+    those columns. Rollouts then keep the window themselves, writing one observation per
+    row and step instead of moving the whole window through the model.
+
     An ensemble may expose ``members``, a sequence of world models of the same spaces: the
     search then scores each front entry on every member as well (``member_returns``,
     :mod:`gprl.search.member_returns`; ``gprl_plugins.ensemble`` is one).

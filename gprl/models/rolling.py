@@ -77,6 +77,7 @@ class RollingWorldModel(RecurrentWorldModel):
 
     registry_name = "rolling"
     step_returns_new_states = True  # both backends allocate each step's result (WorldModel's docs)
+    shifts_window = True  # a step reads the newest observation only: rollouts may keep the window (step_newest)
 
     # The parent's parameters are spelled out, not passed as **options: a saved model's
     # parameters are checked against this signature before the constructor sees them.
@@ -223,6 +224,11 @@ class RollingWorldModel(RecurrentWorldModel):
         """Numbers per row of the model state: the window, then the two hidden states."""
         return self.history * len(self.state_names) + len(PREDICTED) * self.hidden_size
 
+    @property
+    def newest_width(self) -> int:
+        """Numbers per row that :meth:`step_newest` takes: the newest observation, the hidden states."""
+        return len(self.state_names) + len(PREDICTED) * self.hidden_size
+
     def rollout_states(self, windows: torch.Tensor) -> torch.Tensor:
         """Model states from observation windows ``(batch, H, 6)`` (index 0 newest): the
         window itself and each net's hidden state after reading it, oldest observation first."""
@@ -246,14 +252,31 @@ class RollingWorldModel(RecurrentWorldModel):
         chunks of ``chunk_size`` rows.
         """
         self._check_fitted("step")
-        states, actions = self._check_rolling_batch(states, actions)
+        states, actions = self._check_rolling_batch(states, actions, self.state_width)
+        return self._step_rows(states, actions, self.history)
+
+    def step_newest(self, states: torch.Tensor, actions: torch.Tensor) -> StepResult:
+        """:meth:`step` on rows ``[newest observation, hidden states]`` (``newest_width`` numbers).
+
+        A step reads only the newest observation of the window and shifts the older lags,
+        so a rollout that keeps the window itself (``shifts_window``, WorldModel's docs)
+        steps these short rows: the numbers ``step`` gives for them, bit for bit, without
+        moving 180 window numbers per row.
+        """
+        self._check_fitted("step_newest")
+        states, actions = self._check_rolling_batch(states, actions, self.newest_width)
+        return self._step_rows(states, actions, 1)
+
+    def _step_rows(self, states: torch.Tensor, actions: torch.Tensor, history: int) -> StepResult:
+        """Step rows whose window holds ``history`` observations, the hidden states after it."""
         n_rows = len(states)
         terminals = torch.zeros(n_rows, dtype=torch.bool, device=self.device)
         compiled = getattr(self, "_compiled_step", None)
         if compiled is not None:  # clips the actions itself
-            next_states, rewards = compiled(states.detach().contiguous(), actions.detach().contiguous())
+            next_states, rewards = compiled(states.detach().contiguous(), actions.detach().contiguous(),
+                                            history=history)
             return StepResult(next_states, rewards, terminals)
-        width = self.history * len(self.state_names)
+        width = history * len(self.state_names)
         next_states = torch.empty_like(states)
         with torch.no_grad():
             actions = torch.maximum(torch.minimum(actions, self._action_high), self._action_low)
@@ -294,12 +317,14 @@ class RollingWorldModel(RecurrentWorldModel):
         sequence = (windows.flip(1) - self._mean) / self._std
         return [net.gru(sequence.index_select(2, features))[1][-1] for net, features in zip(self.nets_, self._features)]
 
-    def _check_rolling_batch(self, states: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def _check_rolling_batch(self, states: torch.Tensor, actions: torch.Tensor,
+                             width: int) -> tuple[torch.Tensor, torch.Tensor]:
         states = torch.as_tensor(states, device=self.device).to(torch.float32)
         actions = torch.as_tensor(actions, device=self.device).to(torch.float32)
-        if states.ndim != 2 or states.shape[1] != self.state_width:
+        if states.ndim != 2 or states.shape[1] != width:
+            what = "window" if width == self.state_width else "newest observation"
             raise ValueError(
-                f"states must be rolling model states of shape (batch, {self.state_width}) (window, then hidden "
+                f"states must be rolling model states of shape (batch, {width}) ({what}, then hidden "
                 f"states; build them with rollout_states(windows)), got {tuple(states.shape)}."
             )
         if actions.shape != (states.shape[0], len(self.action_names)):

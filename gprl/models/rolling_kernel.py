@@ -100,8 +100,12 @@ class CompiledRollingStep:
             units[:, 2:] = numpy(first.weight)  # hidden state, then context
             self.output_bias[net] = numpy(last.bias)[0]
 
-    def __call__(self, states: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def __call__(self, states: torch.Tensor, actions: torch.Tensor, *,
+                 history: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """Next states and rewards for contiguous float32 CPU ``states`` and (unclipped) ``actions``.
+
+        ``history``: observations in the rows' window (default the model's; 1 for the rows of
+        ``step_newest``, which hold the newest observation only).
 
         Not safe to call from several Python threads at once (numba's thread count is global).
         """
@@ -115,7 +119,7 @@ class CompiledRollingStep:
         rewards = torch.from_numpy(np.empty(len(states), dtype=np.float32))
         if len(states) == 0:
             return next_states, rewards
-        _kernel(self.history, self.hidden_size, self.head_size)(
+        _kernel(self.history if history is None else history, self.hidden_size, self.head_size)(
             states.numpy(), actions.numpy(), self.action_low, self.action_high, self.columns, self.steps,
             self.costs, self.mean, self.std, self.change_std, self.features, self.gru, self.head,
             self.output_bias, next_states.numpy(), rewards.numpy(),

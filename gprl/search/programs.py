@@ -102,6 +102,8 @@ class TreePrograms:
         self._blocks = self._external_blocks()
         self._tree_rows = torch.as_tensor(tree_rows, dtype=torch.long)
         self._used_inputs: np.ndarray | None = None
+        self._reads: tuple[np.ndarray, np.ndarray] | None = None  # (program, input column) per variable leaf
+        self._inputs_by_group: tuple[np.ndarray, np.ndarray] | None = None
         # Output tree i is tree i % (n_trees / n_groups) of its group (outputs are slab-major).
         self._output_rows = np.ascontiguousarray(tree_rows, dtype=np.int64)
         self._output_groups = np.ascontiguousarray(program_group[tables.tree_program[tree_rows]], dtype=np.int64)
@@ -178,6 +180,32 @@ class TreePrograms:
             self._used_inputs = np.unique(code[code[:, 0] == VARIABLE, 2]).astype(np.int64)
         return self._used_inputs
 
+    def used_inputs_by_group(self) -> tuple[np.ndarray, np.ndarray]:
+        """The input columns each slab's trees read, as ``(offsets, columns)``: slab ``g`` reads
+        ``columns[offsets[g]:offsets[g + 1]]`` (sorted). A rollout need build no others for its
+        rows: an IB policy reads a handful of the 180 lagged variables its population uses."""
+        if self._inputs_by_group is None:
+            programs, columns = self._variable_reads()
+            groups = self.program_group[programs]
+            read = groups >= 0
+            keys = np.unique(groups[read] * self.n_inputs + columns[read])
+            offsets = np.zeros(self.n_groups + 1, dtype=np.int64)
+            np.cumsum(np.bincount(keys // self.n_inputs, minlength=self.n_groups), out=offsets[1:])
+            self._inputs_by_group = (offsets, (keys % self.n_inputs).astype(np.int64))
+        return self._inputs_by_group
+
+    def _variable_reads(self) -> tuple[np.ndarray, np.ndarray]:
+        """Program and input column of every variable leaf in the shared tables."""
+        if self._reads is None:
+            tables = self.tables
+            lengths = tables.program_stop - tables.program_start
+            owner = np.repeat(np.arange(len(lengths), dtype=np.int64), lengths)
+            within = np.arange(len(owner), dtype=np.int64) - np.repeat(np.cumsum(lengths) - lengths, lengths)
+            instructions = tables.program_start[owner] + within
+            leaf = tables.code[instructions, 0] == VARIABLE
+            self._reads = (owner[leaf], tables.code[instructions[leaf], 2].astype(np.int64))
+        return self._reads
+
     def _run(self, rows: np.ndarray, starts: np.ndarray, counts: np.ndarray, width: int) -> torch.Tensor:
         """Run every program on its group's rows; the sink, ``(n_sink_rows, width)``.
 
@@ -229,6 +257,7 @@ class TreePrograms:
         subset = TreePrograms(tables, programs=programs, externals=externals, tree_rows=self.tree_rows[kept],
                               program_group=program_group, n_groups=len(groups))
         subset._used_inputs = self._used_inputs  # of the shared tables: a subset reads no others
+        subset._reads = self._reads
         return subset
 
 

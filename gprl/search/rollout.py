@@ -193,12 +193,15 @@ class PopulationRollout:
         self.stats.seconds_compile += time.perf_counter() - started
         return population
 
-    def _step(self, states: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """``model.step`` in chunks of ``chunk_rows``; rewards ``(n,)``, terminals bool ``(n,)``."""
+    def _step(self, states: torch.Tensor, actions: torch.Tensor,
+              step: Callable[[torch.Tensor, torch.Tensor], Any] | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``model.step`` (or ``step``, e.g. ``model.step_newest``) in chunks of ``chunk_rows``;
+        rewards ``(n,)``, terminals bool ``(n,)``."""
         started = time.perf_counter()
+        step = self.model.step if step is None else step
         parts = []
         for start in range(0, len(states), self.chunk_rows):
-            result = self.model.step(states[start : start + self.chunk_rows], actions[start : start + self.chunk_rows])
+            result = step(states[start : start + self.chunk_rows], actions[start : start + self.chunk_rows])
             parts.append(result)
             self.stats.n_model_calls += 1
         if len(parts) == 1:

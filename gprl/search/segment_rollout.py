@@ -31,6 +31,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import torch
 
+from gprl.search.window_ring import WindowRing, keeps_window
+
 if TYPE_CHECKING:
     from gprl.search.rollout import PopulationRollout, Pruning
 
@@ -51,7 +53,17 @@ def run_segments(rollout: PopulationRollout, population: Any, n_policies: int,
     start_states = rollout.start_states
     n_start, state_shape = len(start_states), tuple(start_states.shape[1:])
     n_values = int(np.prod(state_shape, dtype=np.int64))
-    states = np.tile(start_states.reshape(n_start, n_values).cpu().numpy(), (n_policies, 1))
+    flat_starts = start_states.reshape(n_start, n_values).cpu().numpy()
+    ring = None
+    if keeps_window(rollout.model, rollout.inputs):  # the rollout keeps the window, the model steps short rows
+        ring = WindowRing(flat_starts, n_observations=len(rollout.model.state_names),
+                          history=int(rollout.model.history), n_rows=n_policies * n_start)
+        states = ring.newest_rows(flat_starts, n_policies)
+        unfinished = ring.unfinished_start_lags()
+        step_rows = rollout.model.step_newest
+    else:
+        states = np.tile(flat_starts, (n_policies, 1))
+        step_rows = None
     global_rows = np.arange(n_policies * n_start, dtype=np.int64)
     starts = np.arange(n_policies, dtype=np.int64) * n_start
     counts = np.full(n_policies, n_start, dtype=np.int64)
@@ -60,16 +72,22 @@ def run_segments(rollout: PopulationRollout, population: Any, n_policies: int,
     invalid = torch.zeros(n_policies, dtype=torch.bool)
     pruned = torch.zeros(n_policies, dtype=torch.bool)
     low, high = (bound.astype(np.float32) for bound in rollout._action_bounds)
+    inputs = _InputBuffer(rollout, population, len(global_rows))
     for step in range(rollout.horizon):
         n_live = len(global_rows)
         rows = torch.from_numpy(states)
         started = time.perf_counter()
-        actions = population.evaluate_segments(_policy_inputs(rollout, population, states, state_shape),
-                                               starts, counts)
+        columns = inputs.fill(population, states, state_shape, starts, counts, ring, global_rows)
+        actions = population.evaluate_segments(columns, starts, counts)
         stats.seconds_interpreter += time.perf_counter() - started
         bad = _clip_kernel()(actions, low, high)
-        next_states, rewards, terminals = rollout._step(rows.view(n_live, *state_shape), torch.from_numpy(actions))
-        next_values = next_states.reshape(n_live, n_values).contiguous().numpy()
+        if ring is None:
+            next_states, rewards, terminals = rollout._step(rows.view(n_live, *state_shape), torch.from_numpy(actions))
+        else:
+            next_states, rewards, terminals = rollout._step(rows, torch.from_numpy(actions), step_rows)
+            if step == 0 and unfinished.any():  # the full rows would return these lags now
+                bad |= unfinished[global_rows % n_start]
+        next_values = next_states.reshape(n_live, -1).contiguous().numpy()
         keep = np.empty(n_live, dtype=np.bool_)
         alive = _book_kernel()(next_values, rewards.contiguous().numpy(), terminals.contiguous().numpy(), bad,
                                global_rows, starts, counts, policies, returns.numpy(), invalid.numpy(),
@@ -86,11 +104,17 @@ def run_segments(rollout: PopulationRollout, population: Any, n_policies: int,
             # a model may hand out a buffer it writes again next step, unless it says otherwise
             fresh = getattr(rollout.model, "step_returns_new_states", False) is True
             states = next_values if fresh else next_values.copy()
+            if ring is not None:
+                ring.push(states)
             continue
         new_starts = np.zeros(len(alive), dtype=np.int64)
         np.cumsum(alive[:-1], out=new_starts[1:])
+        if ring is not None:
+            ring.keep(np.flatnonzero(keep))
         states, global_rows = _compact_kernel()(next_values, global_rows, keep, starts, counts, new_starts,
                                                 int(alive.sum()))
+        if ring is not None:
+            ring.push(states)
         starts, counts = new_starts, alive
         if np.count_nonzero(counts) <= 0.75 * len(counts):  # cheap: no tree is parsed again
             started = time.perf_counter()
@@ -101,25 +125,39 @@ def run_segments(rollout: PopulationRollout, population: Any, n_policies: int,
     return returns, invalid, pruned
 
 
-def _policy_inputs(rollout: PopulationRollout, population: Any, states: np.ndarray,
-                   state_shape: tuple[int, ...]) -> Any:
-    """The policies' inputs of the live rows: only the columns some tree reads, normalised as
-    :class:`~gprl.search.inputs.InputColumns` does (same float32 operations), column-major.
+class _InputBuffer:
+    """The policies' inputs of the live rows: for each group, only the columns its trees read,
+    normalised as :class:`~gprl.search.inputs.InputColumns` does (same float32 operations),
+    column-major.
 
-    The Industrial Benchmark's policies can read 180 lagged variables; building and
-    normalising all of them for every row cost four times the world model's step.
+    An IB policy reads a handful of the 180 lagged variables; building and normalising all of
+    them for every row cost four times the world model's step, and even the population's
+    union of them (a hundred or so) most of a generation. One buffer serves every step (rows
+    only get fewer), so its pages are faulted in once.
     """
-    used = getattr(population, "used_inputs", None)
-    table = getattr(rollout.inputs, "column_table", None)
-    if used is None or table is None:
-        return rollout.inputs(torch.from_numpy(states).view(1, len(states), *state_shape))[0]
-    source, mean, std = table()
-    columns = np.empty((len(source), len(states)), dtype=np.float32)  # unread columns stay unset
-    if mean is None:
-        _inputs_kernel()(states, used, source, np.zeros(0, np.float32), np.zeros(0, np.float32), False, columns)
-    else:
-        _inputs_kernel()(states, used, source, mean, std, True, columns)
-    return columns.T
+
+    def __init__(self, rollout: PopulationRollout, population: Any, n_rows: int) -> None:
+        self.rollout = rollout
+        table = getattr(rollout.inputs, "column_table", None)
+        self.per_group = table is not None and callable(getattr(population, "used_inputs_by_group", None))
+        if self.per_group:
+            self.table = table()
+            self.buffer = np.empty((len(self.table[0]), n_rows), dtype=np.float32)  # unread columns stay unset
+
+    def fill(self, population: Any, states: np.ndarray, state_shape: tuple[int, ...], starts: np.ndarray,
+             counts: np.ndarray, ring: WindowRing | None, global_rows: np.ndarray) -> Any:
+        if not self.per_group:
+            return self.rollout.inputs(torch.from_numpy(states).view(1, len(states), *state_shape))[0]
+        columns = self.buffer[:, : len(states)]
+        used = population.used_inputs_by_group()
+        if ring is not None:
+            return ring.policy_inputs(self.table, used, starts, counts, global_rows, columns).T
+        source, mean, std = self.table
+        normalise = mean is not None
+        if not normalise:
+            mean = std = np.zeros(len(source), dtype=np.float32)
+        _inputs_kernel()(states, used[0], used[1], starts, counts, source, mean, std, normalise, columns)
+        return columns.T
 
 
 @lru_cache(maxsize=None)
@@ -127,13 +165,11 @@ def _inputs_kernel() -> Any:
     from numba import njit, prange
 
     @njit(parallel=True, cache=True, nogil=True)
-    def inputs(states, used, source, mean, std, normalise, columns):
-        """``columns[c, r] = (states[r, source[c]] - mean[c]) / std[c]`` for the used ``c``."""
-        n_rows = states.shape[0]
-        block = 256
-        for start in prange((n_rows + block - 1) // block):
-            first, stop = start * block, min(n_rows, (start + 1) * block)
-            for item in range(used.shape[0]):
+    def inputs(states, offsets, used, starts, counts, source, mean, std, normalise, columns):
+        """``columns[c, r] = (states[r, source[c]] - mean[c]) / std[c]`` for the ``c`` group ``g`` reads, its rows."""
+        for group in prange(starts.shape[0]):
+            first, stop = starts[group], starts[group] + counts[group]
+            for item in range(offsets[group], offsets[group + 1]):
                 column = used[item]
                 k = source[column]
                 target = columns[column]

@@ -127,3 +127,57 @@ def test_free_run_training_lowers_the_free_running_error(ib_data):
     assert model.get_params()["training"] == "free_run"
     with pytest.raises(ValueError, match="training must be one of 'free_run', 'one_step'"):
         RollingWorldModel(training="both").fit(ib_data)
+
+
+@pytest.mark.parametrize("backend", ["torch", "auto"])
+def test_stepping_short_rows_gives_the_full_rows_newest_observation_and_hidden_states(models, ib_data, backend):
+    rolling = models[0].with_kernel_backend(backend)
+    states = rolling.rollout_states(torch.as_tensor(ib_data.history_windows(HISTORY)[:64], dtype=torch.float32))
+    window = HISTORY * 6
+    short = torch.cat([states[:, :6], states[:, window:]], dim=1)
+    assert short.shape[1] == rolling.newest_width and rolling.shifts_window
+    rng = np.random.default_rng(1)
+    for _ in range(4):
+        actions = torch.as_tensor(rng.uniform(-1.5, 1.5, (64, 3)), dtype=torch.float32)
+        full, newest = rolling.step(states, actions), rolling.step_newest(short, actions)
+        assert torch.equal(newest.next_states, torch.cat([full.next_states[:, :6], full.next_states[:, window:]], 1))
+        assert torch.equal(newest.rewards, full.rewards)
+        states, short = full.next_states, newest.next_states
+    with pytest.raises(ValueError, match=rf"shape \(batch, {rolling.newest_width}\) \(newest observation"):
+        rolling.step_newest(states, actions)
+
+
+def test_a_rollout_that_keeps_the_window_itself_scores_as_the_full_rows_bit_for_bit(models, ib_data):
+    """Random lagged policies, some blowing up (their rows leave: the ring compacts), over more
+    steps than the window holds (the ring wraps), normalised inputs, two chunks of rows."""
+    from gprl.gp.primitive_set import default_primitive_set
+    from gprl.search.inputs import policy_variables
+    from tests.search.test_fitness import tree_of
+    from tests.search.test_interpreter import random_tree
+
+    rolling = models[0]
+    primitive_set = default_primitive_set(policy_variables(rolling.state_names, HISTORY))
+    rng = np.random.default_rng(7)
+    population = [[random_tree(primitive_set, rng, max_depth=4) for _ in range(3)] for _ in range(40)]
+    lagged = [f"{name}_{lag}" for name, lag in zip(("f", "v", "c", "p"), (0, 29, 12, 3))]
+    population += [[tree_of(f"mul(0.01, {name})", primitive_set) for _ in range(3)]
+                   for name in lagged]
+    population += [[tree_of("mul(mul(1e30, 1e30), f_5)", primitive_set)] * 3]
+    starts = sample_start_states("data", transitions=ib_data, n=9, rng=np.random.default_rng(2), history=HISTORY)
+    results, steps = [], []
+    for segments in (True, False):
+        fitness = ModelReturn(rolling, starts, primitive_set=primitive_set, horizon=45, gamma=0.97, cache=False,
+                              dtype=torch.float32, normalization=(ib_data.states.mean(0), ib_data.states.std(0)),
+                              chunk_rows=200)
+        fitness._rollouts.segments = segments
+        calls = []
+        original = rolling.step_newest
+        rolling.step_newest = lambda *arguments: calls.append(1) or original(*arguments)
+        try:
+            results.append(fitness(population))
+        finally:
+            del rolling.step_newest
+        steps.append(len(calls))
+    np.testing.assert_array_equal(results[0], results[1])
+    assert steps[0] > 45 and steps[1] == 0  # the ring path stepped short rows, in chunks; the block did not
+    assert 1 <= fitness.n_nonfinite < 10
