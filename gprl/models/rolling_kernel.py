@@ -134,7 +134,9 @@ def _kernel(history: int, hidden_size: int, head_size: int) -> Any:
     The sizes are compile-time constants, so the loops over a unit's inputs unroll and each
     gate's sum stays in a register while LLVM vectorises over the block's rows. One unit per
     row loop: computing two at a time (eight sums in flight) spilled registers and ran three
-    times slower.
+    times slower. Each gate's sum gets a loop of its own, and the unit's nonlinearity another:
+    one loop with all four sums and the unit took 0.155 s per 10^6 short rows, split 0.126 s
+    (same sums in the same order, so the same bits).
     """
     from numba import njit, prange
 
@@ -163,6 +165,7 @@ def _kernel(history: int, hidden_size: int, head_size: int) -> Any:
             hidden = np.zeros((n_nets, n_hidden, rows), dtype=np.float32)
             next_hidden = np.zeros((n_nets, n_hidden, rows), dtype=np.float32)
             change = np.zeros(rows, dtype=np.float32)
+            sums = np.zeros((4, rows), dtype=np.float32)
             for block in range(task * per_task, min(n_blocks, (task + 1) * per_task)):
                 start = block * rows
                 count = min(rows, n_rows - start)
@@ -207,22 +210,27 @@ def _kernel(history: int, hidden_size: int, head_size: int) -> Any:
                         if column >= 0:
                             for r in range(rows):
                                 inputs[net, k, r] = (new[column, r] - mean[column]) / std[column]
-                for net in range(n_nets):  # each GRU cell
+                for net in range(n_nets):  # each GRU cell: each gate's sum in a loop of its own, then the unit
                     for j in range(n_hidden):
-                        for r in range(rows):
-                            reset, update = gru[net, j, 0], gru[net, j, 1]
-                            candidate, recurrent = gru[net, j, 2], gru[net, j, 3]
-                            for k in range(n_obs):
-                                x = inputs[net, k, r]
-                                reset += gru[net, j, 4 + k] * x
-                                update += gru[net, j, 4 + n_obs + k] * x
-                                candidate += gru[net, j, 4 + 2 * n_obs + k] * x
+                        for gate in range(3):  # r and z read the input and the hidden state, n the input only
+                            bias = gru[net, j, gate]
+                            for r in range(rows):
+                                total = bias
+                                for k in range(n_obs):
+                                    total += gru[net, j, 4 + gate * n_obs + k] * inputs[net, k, r]
+                                if gate < 2:
+                                    for k in range(n_hidden):
+                                        total += gru[net, j, recurrent_weights + gate * n_hidden + k] * hidden[net, k, r]
+                                sums[gate, r] = total
+                        recurrent_bias = gru[net, j, 3]
+                        for r in range(rows):  # n's hidden part, which the reset gate multiplies
+                            total = recurrent_bias
                             for k in range(n_hidden):
-                                h = hidden[net, k, r]
-                                reset += gru[net, j, recurrent_weights + k] * h
-                                update += gru[net, j, recurrent_weights + n_hidden + k] * h
-                                recurrent += gru[net, j, recurrent_weights + 2 * n_hidden + k] * h
-                            next_hidden[net, j, r] = _gru_unit(reset, update, candidate, recurrent, hidden[net, j, r])
+                                total += gru[net, j, recurrent_weights + 2 * n_hidden + k] * hidden[net, k, r]
+                            sums[3, r] = total
+                        for r in range(rows):
+                            next_hidden[net, j, r] = _gru_unit(sums[0, r], sums[1, r], sums[2, r], sums[3, r],
+                                                               hidden[net, j, r])
                 for r in range(count):  # write the new observation, the hidden states, the reward
                     row = start + r
                     for k in range(n_obs):
