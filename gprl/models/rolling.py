@@ -255,29 +255,33 @@ class RollingWorldModel(RecurrentWorldModel):
         states, actions = self._check_rolling_batch(states, actions, self.state_width)
         return self._step_rows(states, actions, self.history)
 
-    def step_newest(self, states: torch.Tensor, actions: torch.Tensor) -> StepResult:
+    def step_newest(self, states: torch.Tensor, actions: torch.Tensor, *,
+                    out: torch.Tensor | None = None) -> StepResult:
         """:meth:`step` on rows ``[newest observation, hidden states]`` (``newest_width`` numbers).
 
         A step reads only the newest observation of the window and shifts the older lags,
         so a rollout that keeps the window itself (``shifts_window``, WorldModel's docs)
         steps these short rows: the numbers ``step`` gives for them, bit for bit, without
-        moving 180 window numbers per row.
+        moving 180 window numbers per row. ``out`` (a contiguous float32 tensor of the
+        states' shape, not overlapping them) receives the next rows: a rollout that
+        alternates two buffers allocates nothing per step.
         """
         self._check_fitted("step_newest")
         states, actions = self._check_rolling_batch(states, actions, self.newest_width)
-        return self._step_rows(states, actions, 1)
+        return self._step_rows(states, actions, 1, out)
 
-    def _step_rows(self, states: torch.Tensor, actions: torch.Tensor, history: int) -> StepResult:
+    def _step_rows(self, states: torch.Tensor, actions: torch.Tensor, history: int,
+                   out: torch.Tensor | None = None) -> StepResult:
         """Step rows whose window holds ``history`` observations, the hidden states after it."""
         n_rows = len(states)
         terminals = torch.zeros(n_rows, dtype=torch.bool, device=self.device)
         compiled = getattr(self, "_compiled_step", None)
         if compiled is not None:  # clips the actions itself
             next_states, rewards = compiled(states.detach().contiguous(), actions.detach().contiguous(),
-                                            history=history)
+                                            history=history, out=out)
             return StepResult(next_states, rewards, terminals)
         width = history * len(self.state_names)
-        next_states = torch.empty_like(states)
+        next_states = torch.empty_like(states) if out is None else out
         with torch.no_grad():
             actions = torch.maximum(torch.minimum(actions, self._action_high), self._action_low)
             for start in range(0, n_rows, self.chunk_size):

@@ -100,12 +100,13 @@ class CompiledRollingStep:
             units[:, 2:] = numpy(first.weight)  # hidden state, then context
             self.output_bias[net] = numpy(last.bias)[0]
 
-    def __call__(self, states: torch.Tensor, actions: torch.Tensor, *,
-                 history: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    def __call__(self, states: torch.Tensor, actions: torch.Tensor, *, history: int | None = None,
+                 out: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """Next states and rewards for contiguous float32 CPU ``states`` and (unclipped) ``actions``.
 
         ``history``: observations in the rows' window (default the model's; 1 for the rows of
-        ``step_newest``, which hold the newest observation only).
+        ``step_newest``, which hold the newest observation only). ``out``: a contiguous float32
+        tensor of the states' shape, not overlapping them, to write the next states into.
 
         Not safe to call from several Python threads at once (numba's thread count is global).
         """
@@ -115,7 +116,13 @@ class CompiledRollingStep:
         numba.set_num_threads(max(1, min(kernel_threads(), numba.config.NUMBA_NUM_THREADS)))
         # Allocated by numpy, which asks Linux for huge pages on large arrays (madvise): the kernel's
         # first touch of a fresh 10^6-row result took 0.08 s instead of 0.36 s with torch's 4 KiB pages.
-        next_states = torch.from_numpy(np.empty(tuple(states.shape), dtype=np.float32))
+        if out is None:
+            next_states = torch.from_numpy(np.empty(tuple(states.shape), dtype=np.float32))
+        elif out.shape != states.shape or out.dtype != torch.float32 or not out.is_contiguous():
+            raise ValueError(f"out must be a contiguous float32 tensor of shape {tuple(states.shape)}, "
+                             f"got {out.dtype} {tuple(out.shape)}.")
+        else:
+            next_states = out
         rewards = torch.from_numpy(np.empty(len(states), dtype=np.float32))
         if len(states) == 0:
             return next_states, rewards

@@ -194,20 +194,26 @@ class PopulationRollout:
         return population
 
     def _step(self, states: torch.Tensor, actions: torch.Tensor,
-              step: Callable[[torch.Tensor, torch.Tensor], Any] | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+              step: Callable[..., Any] | None = None,
+              out: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """``model.step`` (or ``step``, e.g. ``model.step_newest``) in chunks of ``chunk_rows``;
-        rewards ``(n,)``, terminals bool ``(n,)``."""
+        rewards ``(n,)``, terminals bool ``(n,)``. ``out``: rows for ``step`` to write the next
+        states into (it takes an ``out`` argument), chunk by chunk."""
         started = time.perf_counter()
         step = self.model.step if step is None else step
         parts = []
         for start in range(0, len(states), self.chunk_rows):
-            result = step(states[start : start + self.chunk_rows], actions[start : start + self.chunk_rows])
+            chunk = slice(start, start + self.chunk_rows)
+            if out is None:
+                result = step(states[chunk], actions[chunk])
+            else:
+                result = step(states[chunk], actions[chunk], out=out[chunk])
             parts.append(result)
             self.stats.n_model_calls += 1
         if len(parts) == 1:
             next_states, rewards, terminals = parts[0]
         else:
-            next_states = torch.cat([part[0] for part in parts])
+            next_states = out[: len(states)] if out is not None else torch.cat([part[0] for part in parts])
             rewards = torch.cat([part[1].reshape(-1) for part in parts])
             terminals = torch.cat([part[2].reshape(-1) for part in parts])
         self.stats.seconds_model += time.perf_counter() - started

@@ -61,6 +61,7 @@ def run_segments(rollout: PopulationRollout, population: Any, n_policies: int,
         states = ring.newest_rows(flat_starts, n_policies)
         unfinished = ring.unfinished_start_lags()
         step_rows = rollout.model.step_newest
+        spare = np.empty_like(states)  # two buffers of short rows, alternately the model's input and output
     else:
         states = np.tile(flat_starts, (n_policies, 1))
         step_rows = None
@@ -84,14 +85,17 @@ def run_segments(rollout: PopulationRollout, population: Any, n_policies: int,
         if ring is None:
             next_states, rewards, terminals = rollout._step(rows.view(n_live, *state_shape), torch.from_numpy(actions))
         else:
-            next_states, rewards, terminals = rollout._step(rows, torch.from_numpy(actions), step_rows)
+            next_states, rewards, terminals = rollout._step(rows, torch.from_numpy(actions), step_rows,
+                                                            out=torch.from_numpy(spare[:n_live]))
+            spare = states  # the next step writes over this step's rows
             if step == 0 and unfinished.any():  # the full rows would return these lags now
                 bad |= unfinished[global_rows % n_start]
         next_values = next_states.reshape(n_live, -1).contiguous().numpy()
         keep = np.empty(n_live, dtype=np.bool_)
+        newest = _NO_RING if ring is None else ring.next_slot()  # the book pass also stores the new observations
         alive = _book_kernel()(next_values, rewards.contiguous().numpy(), terminals.contiguous().numpy(), bad,
                                global_rows, starts, counts, policies, returns.numpy(), invalid.numpy(),
-                               np.float64(rollout._discounts[step]), np.float64(rollout._tails[step]), keep)
+                               np.float64(rollout._discounts[step]), np.float64(rollout._tails[step]), keep, newest)
         if prune and step + 1 < rollout.horizon:
             live = torch.zeros(n_policies, dtype=torch.float64)
             if rollout.max_reward != 0:  # the bound adds max_reward per live row only then
@@ -104,8 +108,6 @@ def run_segments(rollout: PopulationRollout, population: Any, n_policies: int,
             # a model may hand out a buffer it writes again next step, unless it says otherwise
             fresh = getattr(rollout.model, "step_returns_new_states", False) is True
             states = next_values if fresh else next_values.copy()
-            if ring is not None:
-                ring.push(states)
             continue
         new_starts = np.zeros(len(alive), dtype=np.int64)
         np.cumsum(alive[:-1], out=new_starts[1:])
@@ -113,8 +115,6 @@ def run_segments(rollout: PopulationRollout, population: Any, n_policies: int,
             ring.keep(np.flatnonzero(keep))
         states, global_rows = _compact_kernel()(next_values, global_rows, keep, starts, counts, new_starts,
                                                 int(alive.sum()))
-        if ring is not None:
-            ring.push(states)
         starts, counts = new_starts, alive
         if np.count_nonzero(counts) <= 0.75 * len(counts):  # cheap: no tree is parsed again
             started = time.perf_counter()
@@ -207,15 +207,24 @@ def _clip_kernel() -> Any:
     return clip
 
 
+_NO_RING = np.empty((0, 0), dtype=np.float32)
+
+
 @lru_cache(maxsize=None)
 def _book_kernel() -> Any:
     from numba import njit, prange
 
     @njit(parallel=True, cache=True, nogil=True)
     def book(next_states, rewards, terminals, bad, global_rows, starts, counts, policies, returns, invalid,
-             discount, tail, keep):
-        """Book one step per segment; ``keep`` the rows that go on; their number per segment."""
+             discount, tail, keep, newest):
+        """Book one step per segment; ``keep`` the rows that go on; their number per segment.
+
+        ``newest`` ``(k, n_rows)``: where the first ``k`` numbers of each row go as well (a
+        window ring's slot; ``k = 0`` without one).
+        """
         n_values = next_states.shape[1]
+        n_newest = newest.shape[0]
+        zero = np.float32(0.0)
         alive = np.zeros(starts.shape[0], dtype=np.int64)
         for group in prange(starts.shape[0]):  # a segment books into its own policy's returns: no races
             first, stop = starts[group], starts[group] + counts[group]
@@ -223,11 +232,12 @@ def _book_kernel() -> Any:
             n_alive = 0
             for row in range(first, stop):
                 reward = rewards[row]
-                finite = bool(np.isfinite(reward))
+                check = zero  # stays 0 unless a number is NaN or infinite (then x * 0 is NaN): no branch per number
                 for k in range(n_values):
-                    if not np.isfinite(next_states[row, k]):
-                        finite = False
-                if not finite:
+                    check += next_states[row, k] * zero
+                for k in range(n_newest):
+                    newest[k, row] = next_states[row, k]
+                if not (np.isfinite(reward) and check == zero):
                     bad[row] = True
                     reward = 0.0
                 target = global_rows[row]

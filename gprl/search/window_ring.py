@@ -69,10 +69,11 @@ class WindowRing:
         shifted = self.starts[: self.history - 1]
         return ~np.isfinite(shifted).all(axis=(0, 1)) if len(shifted) else np.zeros(self.n_start, dtype=np.bool_)
 
-    def push(self, newest: np.ndarray) -> None:
-        """Store the observation every row reached this step (the first columns of the short rows)."""
+    def next_slot(self) -> np.ndarray:
+        """The slot ``(n_observations, n_rows)`` for the observations the rows reach this step;
+        the caller fills it (the rollout's book pass reads every number of every row anyway)."""
         self.step += 1
-        _push_kernel()(newest, self.n_observations, self.ring[self.step % self.history])
+        return self.ring[self.step % self.history, :, :]
 
     def keep(self, kept_rows: np.ndarray) -> None:
         """Keep only ``kept_rows`` (in order): the rollout compacted its rows."""
@@ -98,23 +99,6 @@ class WindowRing:
         _ring_inputs_kernel()(self.ring, self.starts, self.step, self.history, self.n_observations, self.n_start,
                               source, mean, std, normalise, used[0], used[1], starts, counts, global_rows, out)
         return out
-
-
-@lru_cache(maxsize=None)
-def _push_kernel() -> Any:
-    from numba import njit, prange
-
-    @njit(parallel=True, cache=True, nogil=True)
-    def push(newest, n_observations, slot):
-        n_rows = newest.shape[0]
-        block = 4096
-        for start in prange((n_rows + block - 1) // block):
-            for k in range(n_observations):
-                target = slot[k]
-                for r in range(start * block, min(n_rows, (start + 1) * block)):
-                    target[r] = newest[r, k]
-
-    return push
 
 
 @lru_cache(maxsize=None)

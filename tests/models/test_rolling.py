@@ -142,6 +142,9 @@ def test_stepping_short_rows_gives_the_full_rows_newest_observation_and_hidden_s
         full, newest = rolling.step(states, actions), rolling.step_newest(short, actions)
         assert torch.equal(newest.next_states, torch.cat([full.next_states[:, :6], full.next_states[:, window:]], 1))
         assert torch.equal(newest.rewards, full.rewards)
+        buffer = torch.full_like(short, float("nan"))
+        assert rolling.step_newest(short, actions, out=buffer).next_states.data_ptr() == buffer.data_ptr()
+        assert torch.equal(buffer, newest.next_states)  # written in place, the same numbers
         states, short = full.next_states, newest.next_states
     with pytest.raises(ValueError, match=rf"shape \(batch, {rolling.newest_width}\) \(newest observation"):
         rolling.step_newest(states, actions)
@@ -172,7 +175,7 @@ def test_a_rollout_that_keeps_the_window_itself_scores_as_the_full_rows_bit_for_
         fitness._rollouts.segments = segments
         calls = []
         original = rolling.step_newest
-        rolling.step_newest = lambda *arguments: calls.append(1) or original(*arguments)
+        rolling.step_newest = lambda *arguments, **options: calls.append(1) or original(*arguments, **options)
         try:
             results.append(fitness(population))
         finally:
