@@ -30,6 +30,14 @@ runs the compiled step of :mod:`gprl.models.rolling_kernel` instead: one pass pe
 rows, each state row read and each result row written once, the result on huge pages;
 0.22 s per 10^6 rows (x4.1; ``benchmarks/rolling_model_speed.py``, best of alternating
 rounds, 2 threads).
+
+Policy search moves even less. A step reads only the newest observation and shifts the
+rest, so the model says ``shifts_window`` and offers :meth:`~RollingWorldModel.step_newest`
+on short rows ``[newest observation, hidden states]`` (38 numbers instead of 212): the
+segment rollout keeps the window itself, as a ring of the observations it produced
+(:mod:`gprl.search.window_ring`), and the model writes into the rollout's spare buffer. A
+late IB paper generation (1.06 * 10^8 rows) took 55.8 s on full rows and 21.0 s this way,
+the same fitness bit for bit; the step itself 0.126 s per 10^6 short rows.
 """
 
 from __future__ import annotations

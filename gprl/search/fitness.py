@@ -50,7 +50,8 @@ class FitnessStats:
     n_duplicates: int = 0  # repeats within one call, evaluated once
     n_nonfinite: int = 0  # rollouts given invalid_fitness
     n_pruned: int = 0  # proposals stopped once they provably could not beat their target
-    n_rows_stepped: int = 0  # (individual, start state) rows passed to model.step
+    n_rows_stepped: int = 0  # (individual, start state) rows advanced by a model step
+    n_twin_rows: int = 0  # of those, rows that took a twin's result (same state and action) instead of a model row
     n_model_calls: int = 0
     n_offloaded: int = 0  # distinct individuals rolled out by a backend's workers (gprl.distributed)
     seconds: float = 0.0

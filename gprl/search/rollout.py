@@ -95,6 +95,9 @@ class PopulationRollout:
         #: store live rows policy by policy (:mod:`gprl.search.segment_rollout`) where the
         #: policies can act on segments; False keeps the dense block (same results).
         self.segments = True
+        #: step one row per group of twin rows (same state, same action) in segment rollouts
+        #: (:mod:`gprl.search.twin_rows`); False steps every row (same results).
+        self.twins = True
         discounts = gamma ** np.arange(horizon, dtype=np.float64)
         self._discounts = discounts.tolist()
         # tail[t]: discount mass of the steps after t, earned by a frozen rollout's repeated reward.

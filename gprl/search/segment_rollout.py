@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import torch
 
+from gprl.search.twin_rows import TwinRows, gather_rows
 from gprl.search.window_ring import WindowRing, keeps_window
 
 if TYPE_CHECKING:
@@ -53,49 +54,76 @@ def run_segments(rollout: PopulationRollout, population: Any, n_policies: int,
     start_states = rollout.start_states
     n_start, state_shape = len(start_states), tuple(start_states.shape[1:])
     n_values = int(np.prod(state_shape, dtype=np.int64))
+    n_rows = n_policies * n_start
     flat_starts = start_states.reshape(n_start, n_values).cpu().numpy()
-    ring = None
+    ring = twins = source = None
     if keeps_window(rollout.model, rollout.inputs):  # the rollout keeps the window, the model steps short rows
         ring = WindowRing(flat_starts, n_observations=len(rollout.model.state_names),
-                          history=int(rollout.model.history), n_rows=n_policies * n_start)
-        states = ring.newest_rows(flat_starts, n_policies)
+                          history=int(rollout.model.history), n_rows=n_rows)
+        short_starts = ring.newest_rows(flat_starts)
         unfinished = ring.unfinished_start_lags()
         step_rows = rollout.model.step_newest
-        spare = np.empty_like(states)  # two buffers of short rows, alternately the model's input and output
+        if rollout.twins:  # states per group of twin rows; source: each row's group
+            twins = TwinRows(n_rows, n_start)
+            states = np.empty((n_rows, short_starts.shape[1]), dtype=np.float32)
+            states[:n_start] = short_starts
+            source = np.arange(n_rows, dtype=np.int64) % n_start
+            lead_in = np.empty_like(states)
+            records = np.empty((n_rows, ring.n_observations + 2), dtype=np.float64)  # the book pass's scratch
+        else:
+            states = np.tile(short_starts, (n_policies, 1))
+            spare = np.empty_like(states)  # two buffers of short rows, alternately the model's input and output
     else:
         states = np.tile(flat_starts, (n_policies, 1))
         step_rows = None
-    global_rows = np.arange(n_policies * n_start, dtype=np.int64)
+    global_rows = np.arange(n_rows, dtype=np.int64)
     starts = np.arange(n_policies, dtype=np.int64) * n_start
     counts = np.full(n_policies, n_start, dtype=np.int64)
     policies = np.arange(n_policies, dtype=np.int64)  # group (slab of the population) -> policy
-    returns = torch.zeros(n_policies * n_start, dtype=torch.float64)
+    returns = torch.zeros(n_rows, dtype=torch.float64)
     invalid = torch.zeros(n_policies, dtype=torch.bool)
     pruned = torch.zeros(n_policies, dtype=torch.bool)
     low, high = (bound.astype(np.float32) for bound in rollout._action_bounds)
-    inputs = _InputBuffer(rollout, population, len(global_rows))
+    inputs = _InputBuffer(rollout, population, n_rows)
     for step in range(rollout.horizon):
         n_live = len(global_rows)
-        rows = torch.from_numpy(states)
         started = time.perf_counter()
         columns = inputs.fill(population, states, state_shape, starts, counts, ring, global_rows)
         actions = population.evaluate_segments(columns, starts, counts)
         stats.seconds_interpreter += time.perf_counter() - started
         bad = _clip_kernel()(actions, low, high)
-        if ring is None:
-            next_states, rewards, terminals = rollout._step(rows.view(n_live, *state_shape), torch.from_numpy(actions))
+        if twins is not None:  # the model steps each group's leader: its state, its action
+            leaders = twins.regroup(actions)
+            n_leaders = len(leaders)
+            lead_rows = gather_rows(states, source[leaders], lead_in[:n_leaders])
+            next_states, rewards, terminals = rollout._step(
+                torch.from_numpy(lead_rows), torch.from_numpy(gather_rows(actions, leaders)), step_rows,
+                out=torch.from_numpy(states[:n_leaders]))  # the groups' states were read: write over them
+            source = twins.source
+            stats.n_rows_stepped += n_live - n_leaders
+            stats.n_twin_rows += n_live - n_leaders
+        elif ring is None:
+            next_states, rewards, terminals = rollout._step(torch.from_numpy(states).view(n_live, *state_shape),
+                                                            torch.from_numpy(actions))
         else:
-            next_states, rewards, terminals = rollout._step(rows, torch.from_numpy(actions), step_rows,
-                                                            out=torch.from_numpy(spare[:n_live]))
+            next_states, rewards, terminals = rollout._step(torch.from_numpy(states), torch.from_numpy(actions),
+                                                            step_rows, out=torch.from_numpy(spare[:n_live]))
             spare = states  # the next step writes over this step's rows
-            if step == 0 and unfinished.any():  # the full rows would return these lags now
-                bad |= unfinished[global_rows % n_start]
-        next_values = next_states.reshape(n_live, -1).contiguous().numpy()
+        if ring is not None and step == 0 and unfinished.any():  # the full rows would return these lags now
+            bad |= unfinished[global_rows % n_start]
+        next_values = next_states.reshape(len(next_states), -1).contiguous().numpy()
         keep = np.empty(n_live, dtype=np.bool_)
         newest = _NO_RING if ring is None else ring.next_slot()  # the book pass also stores the new observations
-        alive = _book_kernel()(next_values, rewards.contiguous().numpy(), terminals.contiguous().numpy(), bad,
-                               global_rows, starts, counts, policies, returns.numpy(), invalid.numpy(),
-                               np.float64(rollout._discounts[step]), np.float64(rollout._tails[step]), keep, newest)
+        discount, tail = np.float64(rollout._discounts[step]), np.float64(rollout._tails[step])
+        if source is None:
+            alive = _book_kernel()(next_values, rewards.contiguous().numpy(), terminals.contiguous().numpy(), bad,
+                                   global_rows, starts, counts, policies, returns.numpy(), invalid.numpy(),
+                                   discount, tail, keep, newest)
+        else:  # rows read their group's entry: one record each, built by one pass over the entries
+            digest, book_entries = _book_entries_kernels()
+            digest(next_values, rewards.contiguous().numpy(), terminals.contiguous().numpy(), newest.shape[0], records)
+            alive = book_entries(records, bad, global_rows, starts, counts, policies, returns.numpy(), invalid.numpy(),
+                                 discount, tail, keep, newest, source)
         if prune and step + 1 < rollout.horizon:
             live = torch.zeros(n_policies, dtype=torch.float64)
             if rollout.max_reward != 0:  # the bound adds max_reward per live row only then
@@ -105,16 +133,21 @@ def run_segments(rollout: PopulationRollout, population: Any, n_policies: int,
         if not alive.any():
             break
         if np.array_equal(alive, counts):  # nothing finished (the IB never does): no compaction
-            # a model may hand out a buffer it writes again next step, unless it says otherwise
-            fresh = getattr(rollout.model, "step_returns_new_states", False) is True
-            states = next_values if fresh else next_values.copy()
+            if twins is None:  # (with twins the model wrote into the groups' own buffer)
+                # a model may hand out a buffer it writes again next step, unless it says otherwise
+                fresh = getattr(rollout.model, "step_returns_new_states", False) is True
+                states = next_values if fresh else next_values.copy()
             continue
         new_starts = np.zeros(len(alive), dtype=np.int64)
         np.cumsum(alive[:-1], out=new_starts[1:])
         if ring is not None:
             ring.keep(np.flatnonzero(keep))
-        states, global_rows = _compact_kernel()(next_values, global_rows, keep, starts, counts, new_starts,
-                                                int(alive.sum()))
+        if twins is not None:  # the groups' states stay where they are; rows leave
+            twins.keep(keep)
+            global_rows, source = global_rows[keep], source[keep]
+        else:
+            states, global_rows = _compact_kernel()(next_values, global_rows, keep, starts, counts, new_starts,
+                                                    int(alive.sum()))
         starts, counts = new_starts, alive
         if np.count_nonzero(counts) <= 0.75 * len(counts):  # cheap: no tree is parsed again
             started = time.perf_counter()
@@ -208,6 +241,64 @@ def _clip_kernel() -> Any:
 
 
 _NO_RING = np.empty((0, 0), dtype=np.float32)
+
+
+@lru_cache(maxsize=None)
+def _book_entries_kernels() -> tuple[Any, Any]:
+    """The book pass for rows that read their group's entry (:mod:`gprl.search.twin_rows`)."""
+    from numba import njit, prange
+
+    @njit(parallel=True, cache=True, nogil=True)
+    def digest(next_states, rewards, terminals, n_newest, records):
+        """Per entry, what a row reads of it, in one 64-byte record: its first ``n_newest``
+        numbers, its reward (0 if it or any number is NaN or infinite) and flags (1: such a
+        number, 2: terminal). Twin rows read their group's entry in scattered order: one
+        cache line each instead of five."""
+        n_values = next_states.shape[1]
+        zero = np.float32(0.0)
+        for entry in prange(next_states.shape[0]):
+            reward = rewards[entry]
+            check = zero  # stays 0 unless a number is NaN or infinite (then x * 0 is NaN): no branch per number
+            for k in range(n_values):
+                check += next_states[entry, k] * zero
+            for k in range(n_newest):
+                records[entry, k] = next_states[entry, k]
+            finite = np.isfinite(reward) and check == zero
+            records[entry, n_newest] = reward if finite else 0.0
+            records[entry, n_newest + 1] = (0.0 if finite else 1.0) + (2.0 if terminals[entry] else 0.0)
+
+    @njit(parallel=True, cache=True, nogil=True)
+    def book_entries(records, bad, global_rows, starts, counts, policies, returns, invalid, discount, tail, keep,
+                     newest, source):
+        n_newest = newest.shape[0]
+        alive = np.zeros(starts.shape[0], dtype=np.int64)
+        for group in prange(starts.shape[0]):  # a segment books into its own policy's returns: no races
+            first, stop = starts[group], starts[group] + counts[group]
+            group_bad = False
+            n_alive = 0
+            for row in range(first, stop):
+                entry = source[row]
+                for k in range(n_newest):
+                    newest[k, row] = records[entry, k]
+                reward, flags = records[entry, n_newest], records[entry, n_newest + 1]
+                if flags == 1.0 or flags == 3.0:
+                    bad[row] = True
+                target = global_rows[row]
+                returns[target] += reward * discount
+                if flags >= 2.0:
+                    returns[target] += reward * tail
+                keep[row] = flags < 2.0
+                n_alive += 1 if keep[row] else 0
+                group_bad = group_bad or bad[row]
+            if group_bad:
+                invalid[policies[group]] = True
+                for row in range(first, stop):
+                    keep[row] = False
+                n_alive = 0
+            alive[group] = n_alive
+        return alive
+
+    return digest, book_entries
 
 
 @lru_cache(maxsize=None)

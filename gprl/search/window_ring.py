@@ -54,11 +54,11 @@ class WindowRing:
         self.ring = np.empty((history, n_observations, n_rows), dtype=np.float32)
         self.step = 0  # observations produced so far
 
-    def newest_rows(self, start_states: np.ndarray, n_policies: int) -> np.ndarray:
-        """The first step's short rows ``[newest observation, model's own numbers]``, tiled per policy."""
+    def newest_rows(self, start_states: np.ndarray) -> np.ndarray:
+        """The start states' short rows ``[newest observation, model's own numbers]``."""
         window = self.history * self.n_observations
-        short = np.concatenate([start_states[:, : self.n_observations], start_states[:, window:]], axis=1)
-        return np.tile(short, (n_policies, 1))
+        return np.ascontiguousarray(np.concatenate([start_states[:, : self.n_observations], start_states[:, window:]],
+                                                   axis=1), dtype=np.float32)
 
     def unfinished_start_lags(self) -> np.ndarray:
         """Per start state: whether lags 0 .. history - 2 of its window hold a non-finite number.

@@ -166,13 +166,17 @@ def test_a_rollout_that_keeps_the_window_itself_scores_as_the_full_rows_bit_for_
     population += [[tree_of(f"mul(0.01, {name})", primitive_set) for _ in range(3)]
                    for name in lagged]
     population += [[tree_of("mul(mul(1e30, 1e30), f_5)", primitive_set)] * 3]
+    # copies whose constants do not change the clipped actions: twin rows, stepped once
+    population += [[tree_of(f"mul({gain}, sub(v_{lag}, 50.0))", primitive_set) for lag in (0, 3, 7)]
+                   for gain in (100.0, 200.0, 300.0)]
     starts = sample_start_states("data", transitions=ib_data, n=9, rng=np.random.default_rng(2), history=HISTORY)
-    results, steps = [], []
-    for segments in (True, False):
+    results, steps, twins = [], [], []
+    for segments, twin_rows in ((True, True), (False, False), (True, False)):
         fitness = ModelReturn(rolling, starts, primitive_set=primitive_set, horizon=45, gamma=0.97, cache=False,
                               dtype=torch.float32, normalization=(ib_data.states.mean(0), ib_data.states.std(0)),
                               chunk_rows=200)
         fitness._rollouts.segments = segments
+        fitness._rollouts.twins = twin_rows
         calls = []
         original = rolling.step_newest
         rolling.step_newest = lambda *arguments, **options: calls.append(1) or original(*arguments, **options)
@@ -181,6 +185,9 @@ def test_a_rollout_that_keeps_the_window_itself_scores_as_the_full_rows_bit_for_
         finally:
             del rolling.step_newest
         steps.append(len(calls))
+        twins.append(fitness.stats.n_twin_rows)
     np.testing.assert_array_equal(results[0], results[1])
+    np.testing.assert_array_equal(results[2], results[1])
     assert steps[0] > 45 and steps[1] == 0  # the ring path stepped short rows, in chunks; the block did not
+    assert twins[0] > 45 * 9 and twins[1] == twins[2] == 0  # the saturated copies were stepped once
     assert 1 <= fitness.n_nonfinite < 10
