@@ -9,6 +9,9 @@ has evolved a few generations (on fewer start states), and puts the *FLOP floor*
 it: the rows stepped times the model's multiply-adds per row, at the machine's float32
 matmul rate measured in the same run. No implementation of this model step can be faster
 than that floor here; the rest is the interpreter, the bookkeeping and the memory traffic.
+Rows that share their state and action with a twin take its result without a model row
+(:mod:`gprl.search.twin_rows`): ``model_rows_per_generation`` counts the rows the model
+computed and ``flop_floor_seconds_model_rows`` is the floor for those.
 
 The model is trained for only a few epochs on a small data set: the cost of a step does
 not depend on the weights, only on the nets' sizes (and the population's on what it
@@ -66,7 +69,10 @@ def ib_paper_generation_record(run: Any, *, n_generations: int) -> dict[str, Any
     peak = matmul_gflops()
     flops = rolling_model_flops_per_row(run.model)
     rows_per_generation = statistics.median(rows)
-    spent = {key: value - started[key] for key, value in stats.as_dict().items() if key.startswith("seconds")}
+    after = stats.as_dict()
+    spent = {key: value - started[key] for key, value in after.items() if key.startswith("seconds")}
+    # rows that took their twin's result (gprl.search.twin_rows) were counted but not passed to the model
+    model_rows = rows_per_generation - (after["n_twin_rows"] - started["n_twin_rows"]) / n_generations
     return {
         "record": "ib_paper_generation",
         "benchmark": IB,
@@ -83,6 +89,8 @@ def ib_paper_generation_record(run: Any, *, n_generations: int) -> dict[str, Any
         "machine_matmul_gflops": peak,
         # the model step alone, at the machine's matmul rate: a bound no implementation beats here
         "flop_floor_seconds_per_generation": rows_per_generation * flops / (peak * 1e9),
+        "model_rows_per_generation": model_rows,  # one per group of twin rows
+        "flop_floor_seconds_model_rows": model_rows * flops / (peak * 1e9),
         "model_seconds_per_generation": spent["seconds_model"] / n_generations,
         "target_seconds_per_generation": TARGET_SECONDS,
         "fitness_seconds": {key: round(value, 4) for key, value in spent.items()},  # their sum

@@ -215,6 +215,8 @@ def test_bench_ib_record_states_the_flop_floor_beside_the_generation_time(capsys
         assert record[field] > 0  # the names other tools read
     assert record["rows_per_generation"] == record["evaluations_per_generation"] * record["n_start_states"] * 100
     assert 0 < record["flop_floor_seconds_per_generation"] < record["model_seconds_per_generation"]
+    assert 0 < record["model_rows_per_generation"] <= record["rows_per_generation"]  # twins share a model row
+    assert record["flop_floor_seconds_model_rows"] <= record["flop_floor_seconds_per_generation"]
 
 
 def test_bench_refuses_an_unknown_record_group(capsys):
