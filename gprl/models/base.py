@@ -45,7 +45,10 @@ class WorldModel(Protocol):
     ``step_newest(rows, actions) -> StepResult`` on rows ``[newest observation, the model's
     own numbers]`` (``newest_width`` of them), returning the same numbers ``step`` gives for
     those columns. Rollouts then keep the window themselves, writing one observation per
-    row and step instead of moving the whole window through the model.
+    row and step instead of moving the whole window through the model. With
+    ``rows_independent = True`` as well (a row's result does not depend on which other rows
+    share the batch) they step only one row per group of rows in the same state under the
+    same action (:mod:`gprl.search.twin_rows`).
 
     An ensemble may expose ``members``, a sequence of world models of the same spaces: the
     search then scores each front entry on every member as well (``member_returns``,

@@ -233,6 +233,13 @@ class RollingWorldModel(RecurrentWorldModel):
         return self.history * len(self.state_names) + len(PREDICTED) * self.hidden_size
 
     @property
+    def rows_independent(self) -> bool:
+        """Whether a row's step result is the same whatever other rows share the batch: true of
+        the compiled kernel (each row computed alone, in a fixed order); torch's batched
+        matrix products may round a row differently in batches of other sizes."""
+        return getattr(self, "kernel_backend_", None) == "compiled"
+
+    @property
     def newest_width(self) -> int:
         """Numbers per row that :meth:`step_newest` takes: the newest observation, the hidden states."""
         return len(self.state_names) + len(PREDICTED) * self.hidden_size

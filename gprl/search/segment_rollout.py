@@ -63,7 +63,8 @@ def run_segments(rollout: PopulationRollout, population: Any, n_policies: int,
         short_starts = ring.newest_rows(flat_starts)
         unfinished = ring.unfinished_start_lags()
         step_rows = rollout.model.step_newest
-        if rollout.twins:  # states per group of twin rows; source: each row's group
+        if rollout.twins and getattr(rollout.model, "rows_independent", False) is True:
+            # one state per group of twin rows, stepped once; source: each row's group
             twins = TwinRows(n_rows, n_start)
             states = np.empty((n_rows, short_starts.shape[1]), dtype=np.float32)
             states[:n_start] = short_starts

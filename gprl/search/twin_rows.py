@@ -13,9 +13,10 @@ step, after the actions are known, a follower whose action differs from its lead
 bit leaves the group and joins (or founds) the group of the rows that left it with the same
 action. The groups are then exactly the rows with one start state and one action history
 (a test holds them to that). The world model steps each group's leader once; the rollout
-stores one state per group and each row reads its group's (``source``). The world model
-treats rows independently (a row's result does not depend on the other rows of the batch),
-so every number, and every return, is that of stepping all rows.
+stores one state per group and each row reads its group's (``source``). Only for a model
+that says ``rows_independent`` (a row's result does not depend on the other rows of the
+batch; the rolling model's compiled kernel): then every number, and every return, is that
+of stepping all rows.
 
 Where it is used. The segment rollout of a model that keeps its window outside the model
 rows (:mod:`gprl.search.window_ring`, the IB's rolling model): a late IB paper generation

@@ -190,4 +190,10 @@ def test_a_rollout_that_keeps_the_window_itself_scores_as_the_full_rows_bit_for_
     np.testing.assert_array_equal(results[2], results[1])
     assert steps[0] > 45 and steps[1] == 0  # the ring path stepped short rows, in chunks; the block did not
     assert twins[0] > 45 * 9 and twins[1] == twins[2] == 0  # the saturated copies were stepped once
+    torch_step = rolling.with_kernel_backend("torch")  # batched products: no promise per row, no twins
+    assert rolling.rows_independent and not torch_step.rows_independent
+    fitness = ModelReturn(torch_step, starts, primitive_set=primitive_set, horizon=5, gamma=0.97, cache=False,
+                          dtype=torch.float32, normalization=(ib_data.states.mean(0), ib_data.states.std(0)))
+    fitness(population)
+    assert fitness.stats.n_twin_rows == 0
     assert 1 <= fitness.n_nonfinite < 10
