@@ -245,28 +245,9 @@ _NO_RING = np.empty((0, 0), dtype=np.float32)
 
 
 @lru_cache(maxsize=None)
-def _close_segment_helper() -> Any:
-    from numba import njit
-
-    @njit(inline="always")
-    def close_segment(group_bad, n_alive, invalid, policy, keep, first, stop):
-        """A segment with a bad row makes its policy invalid and stops; its live rows."""
-        if not group_bad:
-            return n_alive
-        invalid[policy] = True
-        for row in range(first, stop):
-            keep[row] = False
-        return 0
-
-    return close_segment
-
-
-@lru_cache(maxsize=None)
 def _book_entries_kernels() -> tuple[Any, Any]:
     """The book pass for rows that read their group's entry (:mod:`gprl.search.twin_rows`)."""
     from numba import njit, prange
-
-    _close_segment = _close_segment_helper()
 
     @njit(parallel=True, cache=True, nogil=True)
     def digest(next_states, rewards, terminals, n_newest, records):
@@ -310,7 +291,12 @@ def _book_entries_kernels() -> tuple[Any, Any]:
                 keep[row] = flags < 2.0
                 n_alive += 1 if keep[row] else 0
                 group_bad = group_bad or bad[row]
-            alive[group] = _close_segment(group_bad, n_alive, invalid, policies[group], keep, first, stop)
+            if group_bad:  # (written out in both kernels: numba caches no kernel that calls a closure's function)
+                invalid[policies[group]] = True
+                for row in range(first, stop):
+                    keep[row] = False
+                n_alive = 0
+            alive[group] = n_alive
         return alive
 
     return digest, book_entries
@@ -319,8 +305,6 @@ def _book_entries_kernels() -> tuple[Any, Any]:
 @lru_cache(maxsize=None)
 def _book_kernel() -> Any:
     from numba import njit, prange
-
-    _close_segment = _close_segment_helper()
 
     @njit(parallel=True, cache=True, nogil=True)
     def book(next_states, rewards, terminals, bad, global_rows, starts, counts, policies, returns, invalid,
@@ -355,7 +339,12 @@ def _book_kernel() -> Any:
                 keep[row] = not terminals[row]
                 n_alive += 1 if keep[row] else 0
                 group_bad = group_bad or bad[row]
-            alive[group] = _close_segment(group_bad, n_alive, invalid, policies[group], keep, first, stop)
+            if group_bad:  # (written out in both kernels: numba caches no kernel that calls a closure's function)
+                invalid[policies[group]] = True
+                for row in range(first, stop):
+                    keep[row] = False
+                n_alive = 0
+            alive[group] = n_alive
         return alive
 
     return book

@@ -78,14 +78,9 @@ def gather_rows(values: np.ndarray, index: np.ndarray, out: np.ndarray | None = 
 
 @lru_cache(maxsize=None)
 def _regroup_kernels() -> tuple[Any, ...]:
+    """The regrouping passes, each launched from Python: numba caches no kernel that calls
+    another kernel of a closure (it would compile them again in every process)."""
     from numba import njit, prange
-
-    @njit(cache=True, nogil=True)
-    def same(bits, a, b):
-        for k in range(bits.shape[1]):
-            if bits[a, k] != bits[b, k]:
-                return False
-        return True
 
     @njit(parallel=True, cache=True, nogil=True)
     def leave_marks(leader, bits, leaving):
@@ -93,8 +88,12 @@ def _regroup_kernels() -> tuple[Any, ...]:
         n_leaving = 0
         for row in prange(leader.shape[0]):  # leaders never change here: no races
             head = leader[row]
-            leaving[row] = head != row and not same(bits, row, head)
-            n_leaving += 1 if leaving[row] else 0
+            differs = False
+            if head != row:
+                for k in range(bits.shape[1]):
+                    differs = differs or bits[row, k] != bits[head, k]
+            leaving[row] = differs
+            n_leaving += 1 if differs else 0
         return n_leaving
 
     @njit(cache=True, nogil=True)
@@ -122,7 +121,10 @@ def _regroup_kernels() -> tuple[Any, ...]:
                     table[slot] = row
                     leader[row] = row
                     break
-                if old[found] == old[row] and same(bits, found, row):
+                match = old[found] == old[row]
+                for k in range(bits.shape[1]):
+                    match = match and bits[found, k] == bits[row, k]
+                if match:
                     leader[row] = found
                     break
                 slot = (slot + 1) & (size - 1)
