@@ -20,7 +20,7 @@ of stepping all rows.
 
 Where it is used. The segment rollout of a model that keeps its window outside the model
 rows (:mod:`gprl.search.window_ring`, the IB's rolling model): a late IB paper generation
-took 15.6 s instead of 20.6 s, the model 5.5 s instead of 12.2 s, the bookkeeping 4.2 s
+took 14.1 s instead of 20.6 s, the model 5.5 s instead of 12.2 s, the bookkeeping 2.9 s
 instead of 2.4 s (2-core machine, idle, same fitness digest). For the cheap Markov models
 (a cart-pole step is a few small layers) regrouping, gathering and spreading rows cost
 more than the model rows saved (measured on a late CPB generation with per-row states:
