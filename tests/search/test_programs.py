@@ -117,3 +117,23 @@ def test_kernel_tanh_agrees_with_torch_to_a_few_ulp_and_changes_nothing_else():
     tree = tree_from_prefix_string(f"tanh({VARIABLES[0]})", primitive_set)
     single = compile_population([tree], primitive_set, kernel_tanh=True).evaluate(values)[0]
     assert float((single.double() - torch.tanh(values[:, 0].double())).abs().max()) < 4e-7
+
+
+def test_each_slab_is_told_exactly_the_input_columns_its_trees_read_also_in_a_subset():
+    primitive_set = _primitive_set_with_user_nodes()  # variables below external nodes are read too
+    rng = np.random.default_rng(9)
+    n_groups, n_outputs = 30, 3
+    trees = [random_tree(primitive_set, rng, max_depth=5) for _ in range(n_groups * n_outputs)]
+    compiled = compile_population(trees, primitive_set, input_index=np.repeat(np.arange(n_groups), n_outputs))
+    names = list(VARIABLES)
+
+    def read(group: int) -> list[int]:
+        return sorted({names.index(node.name) for tree in trees[group * n_outputs: (group + 1) * n_outputs]
+                       for node in tree if node.arity == 0 and node.name in names})
+
+    offsets, columns = compiled.used_inputs_by_group()
+    assert len(offsets) == n_groups + 1
+    assert [columns[offsets[g]: offsets[g + 1]].tolist() for g in range(n_groups)] == [read(g) for g in range(n_groups)]
+    kept = np.array([29, 4, 17])
+    offsets, columns = compiled.subset(kept).used_inputs_by_group()
+    assert [columns[offsets[j]: offsets[j + 1]].tolist() for j in range(len(kept))] == [read(g) for g in kept]
