@@ -29,8 +29,11 @@ def check_format_tag(found: object, expected: str, source: str) -> None:
                      "another kind?).")
 
 
-def check_format_version(found: object, current: int, source: str, *, missing: int | None = None) -> int:
+def check_format_version(found: object, current: int, source: str, *, missing: int | None = None,
+                         label: str = "format_version", verb: str = "read") -> int:
     """An integer ``format_version`` from 1 to ``current``; ``missing`` stands in for an absent one (None).
+
+    ``label`` and ``verb`` word the message for a newer file ("model format", "load").
 
     Raises:
         ValueError: not a positive integer, or newer than ``current``; the message names ``source``.
@@ -40,8 +43,8 @@ def check_format_version(found: object, current: int, source: str, *, missing: i
     if isinstance(found, bool) or not isinstance(found, int) or found < 1:
         raise ValueError(f"{source}: format_version must be a positive integer, got {_short(found)}.")
     if found > current:
-        raise ValueError(f"{source} was written by a newer gprl (format_version {found}; this gprl reads up to "
-                         f"{current}); upgrade gprl to read it.")
+        raise ValueError(f"{source} was written by a newer gprl ({label} {found}; this gprl reads up to "
+                         f"{current}); upgrade gprl to {verb} it.")
     return found
 
 

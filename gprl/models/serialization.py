@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from gprl.atomic import write_atomically, write_text_atomically
+from gprl.versions import check_format_version
 
 WEIGHTS_FILE = "weights.pt"
 METADATA_FILE = "model.json"
@@ -70,12 +71,8 @@ def read_metadata(directory: str | Path) -> dict[str, Any]:
     document = json.loads(path.read_text())
     if not isinstance(document, dict) or "class" not in document:
         raise ValueError(f"{path} is not a gprl model description: expected a JSON object with a 'class' entry.")
-    version = document.get("format_version", FORMAT_VERSION)
-    if isinstance(version, bool) or not isinstance(version, int) or version < 1:
-        raise ValueError(f"{path}: format_version must be a positive integer, got {str(version)[:40]!r}.")
-    if version > FORMAT_VERSION:
-        raise ValueError(f"{path} was written by a newer gprl (model format {version}; this gprl reads up to "
-                         f"{FORMAT_VERSION}); upgrade gprl to load it.")
+    check_format_version(document.get("format_version", FORMAT_VERSION), FORMAT_VERSION, str(path),
+                         label="model format", verb="load")
     return document
 
 
