@@ -14,6 +14,7 @@ import pytest
 
 import gprl
 from gprl.cli.main import build_parser, main
+from tests.data.test_columns import with_cell
 
 TANK = ["--states", "Level,Inflow", "--actions", "Valve", "--next-states", "Level_next,Inflow_next",
         "--reward-column", "cost", "--episode-column", "run", "--step-column", "t"]
@@ -106,13 +107,6 @@ def test_run_and_evaluate_read_a_plain_file_as_their_benchmarks_data(cart_pole_e
     assert main(["evaluate", str(run / "front.json"), "--start-states", "data", "--data", str(cart_pole_export),
                  *CART_POLE, "--n-start-states", "2", "--no-progress"]) == 0
     assert "real_return" in capsys.readouterr().out
-
-
-def with_cell(frame: pd.DataFrame, column: str, row: int, value: object) -> pd.DataFrame:
-    frame = frame.copy()
-    frame[column] = frame[column].astype(object)
-    frame.loc[row, column] = value
-    return frame
 
 
 @pytest.mark.parametrize("change, options, message", [
