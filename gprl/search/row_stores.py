@@ -94,16 +94,15 @@ class FullRows:
 class ShortRows(FullRows):
     """Rows ``[newest observation, model's own numbers]``; the window in a ring."""
 
-    def __init__(self, rollout: PopulationRollout, n_policies: int) -> None:
-        model = rollout.model
-        flat_starts = rollout.start_states.reshape(len(rollout.start_states), -1).cpu().numpy()
-        self.ring = WindowRing(flat_starts, n_observations=len(model.state_names), history=int(model.history),
-                               n_rows=n_policies * len(flat_starts))
-        self.short_starts = self.ring.newest_rows(flat_starts)
+    def _open_ring(self, n_policies: int) -> None:
+        model = self.rollout.model
+        self.ring = WindowRing(self.flat_starts, n_observations=len(model.state_names), history=int(model.history),
+                               n_rows=n_policies * self.n_start)
+        self.short_starts = self.ring.newest_rows(self.flat_starts)
         self.unfinished = self.ring.unfinished_start_lags()
-        super().__init__(rollout, n_policies)
 
     def _first_states(self, n_policies: int) -> np.ndarray:
+        self._open_ring(n_policies)
         states = np.tile(self.short_starts, (n_policies, 1))
         self.spare = np.empty_like(states)  # two buffers, alternately the model's input and output
         return states
@@ -134,6 +133,7 @@ class TwinGroups(ShortRows):
     """Short rows, one state per group of twin rows: the model steps each group's leader."""
 
     def _first_states(self, n_policies: int) -> np.ndarray:
+        self._open_ring(n_policies)
         n_rows = n_policies * self.n_start
         self.twins = TwinRows(n_rows, self.n_start)
         self.source = np.arange(n_rows, dtype=np.int64) % self.n_start  # row -> its group's state
