@@ -55,7 +55,8 @@ class ExperimentSettings:
         constant_probability: chance that a new random float leaf is a constant; None: uniform.
         n_eval_start_states: real episodes scoring each front entry.
         checkpoint_every: generations between checkpoints.
-        max_seconds: also stop the search after this wall time; None for no limit.
+        max_seconds: also stop the search after this wall time of one invocation (a resumed run
+            gets it afresh); None for no limit.
     """
 
     benchmark: str

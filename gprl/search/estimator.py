@@ -31,7 +31,8 @@ class GPRL:
     Args:
         population_size: individuals per generation.
         n_generations: generations after the initial population (the main stopping rule).
-        max_seconds: also stop after this wall time (not reproducible across machines).
+        max_seconds: also stop after this wall time of one ``fit`` (a resumed run gets it afresh; not
+            reproducible across machines).
         stagnation_generations: also stop when the best fitness has not improved for this many.
         crossover_rate, reproduction_rate, cancellation_rate, mutation_rate, new_random_rate:
             shares of each new population made by each operator; they must sum to 1.

@@ -195,10 +195,13 @@ class SearchRun:
         search = self.search
         bar = ProgressBar(search.progress, total=search.n_generations, description="generations", unit="gen",
                           initial=self.generation)
-        wall_started = time.perf_counter() - self.seconds_elapsed
+        # max_seconds budgets this call (a resumed run gets it afresh); the checkpoint's
+        # seconds_elapsed keeps the run's total across resumes.
+        call_started = time.perf_counter()
+        wall_started = call_started - self.seconds_elapsed
         try:
             while self.generation < search.n_generations:
-                if search.max_seconds is not None and time.perf_counter() - wall_started >= search.max_seconds:
+                if search.max_seconds is not None and time.perf_counter() - call_started >= search.max_seconds:
                     logger.info("stopping: wall time %.0f s reached", search.max_seconds)
                     break
                 if search.stagnation_generations is not None and self.stagnant >= search.stagnation_generations:

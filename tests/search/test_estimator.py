@@ -8,6 +8,7 @@ import re
 import pytest
 
 import gprl
+from gprl.search.checkpoint import checksum
 from gprl.search.estimator import GPRL
 from gprl.exceptions import NotFittedError
 from gprl.models.true_dynamics import TrueDynamicsModel
@@ -73,6 +74,20 @@ def test_resume_without_checkpoint_names_the_missing_file(mountain_car, tmp_path
     model, data = mountain_car
     with pytest.raises(FileNotFoundError, match="no checkpoint at"):
         GPRL(checkpoint_path=tmp_path / "none.json", **SMALL).fit(model, data, resume=True)
+
+
+def test_max_seconds_budgets_each_call_and_the_checkpoint_keeps_the_total(mountain_car, tmp_path):
+    model, data = mountain_car
+    checkpoint = tmp_path / "checkpoint.json"
+    GPRL(n_generations=2, seed=5, checkpoint_path=checkpoint, **SMALL).fit(model, data)
+    state = json.loads(checkpoint.read_text())
+    state["seconds_elapsed"] = 1e6  # far past the budget below, had it counted the earlier calls
+    state["checksum"] = checksum(state)
+    checkpoint.write_text(json.dumps(state))
+    resumed = GPRL(n_generations=4, seed=5, checkpoint_path=checkpoint, max_seconds=3600,
+                   **SMALL).fit(model, data, resume=True)
+    assert resumed.history_["generation"].tolist() == list(range(5))
+    assert json.loads(checkpoint.read_text())["seconds_elapsed"] > 1e6
 
 
 def test_stagnation_stops_the_run(mountain_car):
