@@ -187,6 +187,13 @@ def reproduce(arguments: argparse.Namespace) -> int:
     from gprl.cli.reproduce import DEFAULT_BENCHMARKS
     from gprl.cli.reproduce import reproduce as run_experiments
 
+    if arguments.report_only:
+        from gprl.cli.report import write_report
+        from gprl.envs.registry import get_benchmark
+
+        slugs = [get_benchmark(name).slug for name in arguments.benchmarks or ()]
+        print(f"report: {write_report(arguments.out, slugs)}")
+        return 0
     backend = _backend(arguments)
     try:
         report = run_experiments(arguments.benchmarks or DEFAULT_BENCHMARKS, scale=arguments.scale,

@@ -179,6 +179,8 @@ def _add_reproduce(commands: argparse._SubParsersAction, handlers: object) -> No
                            help=f"results directory; rerun the same command to resume (default: {_default(function, 'out')})")
     reproduce.add_argument("--vary-model", action="store_true",
                            help="also --runs runs that each collect their own data and fit their own model, reported separately")
+    reproduce.add_argument("--report-only", action="store_true",
+                           help="run nothing: rebuild OUT/REPORT.md, its tables and figures from the run directories there")
     _add_backend(reproduce, "the runs as Ray tasks, the shared data and model in Ray's object store; replaces --workers")
     _add_progress(reproduce)
     reproduce.set_defaults(handler=handlers.reproduce)

@@ -66,13 +66,18 @@ DIFFERENCES = """## Where this reproduction differs from the paper, and why
 """
 
 
+# The experiment's settings, written by ``gprl reproduce`` to both (the same dict); the first found wins.
+SETTINGS_FILES = ("shared/config.json", "baselines/config.json")
+
+
 def write_report(out: Path, slugs: Sequence[str] = ()) -> Path:
     """Rebuild the tables and figures of ``slugs`` and of every other benchmark directory in
-    ``out`` (one with a ``shared`` model), and ``out/REPORT.md``; returns its path."""
-    found = sorted(path.parent.name for path in out.glob("*/shared") if path.is_dir())
+    ``out`` (one with its experiment's settings, see ``SETTINGS_FILES``), and ``out/REPORT.md``;
+    returns its path."""
+    found = sorted(path.parent.parent.name for pattern in SETTINGS_FILES for path in out.glob(f"*/{pattern}"))
     order = {slug: index for index, slug in enumerate(PAPER_ORDER)}
     names = sorted(dict.fromkeys([*slugs, *found]), key=lambda slug: (order.get(slug, len(order)), slug))
-    directories = [out / slug for slug in names if (out / slug / "shared").is_dir()]
+    directories = [out / slug for slug in names if _settings_file(out / slug) is not None]
     sections = [benchmark_section(directory) for directory in directories]
     text = "\n".join([
         "# Reproducing Hein, Udluft & Runkler (2018) with gprl", "",
@@ -84,6 +89,12 @@ def write_report(out: Path, slugs: Sequence[str] = ()) -> Path:
         DIFFERENCES,
     ])
     return write_text_atomically(out / "REPORT.md", text)
+
+
+def _settings_file(directory: Path) -> Path | None:
+    """Where a benchmark directory's experiment settings are: the shared model's, or (in a clone
+    of committed results, which leaves the shared data and model out) the baselines' copy."""
+    return next((directory / name for name in SETTINGS_FILES if (directory / name).is_file()), None)
 
 
 def _method_tables(directories: Sequence[Path]) -> list[str]:
@@ -116,7 +127,7 @@ def _method_tables(directories: Sequence[Path]) -> list[str]:
 
 def benchmark_section(directory: Path) -> str:
     """One benchmark's tables, figures and Markdown section."""
-    config = directory / "shared" / "config.json"
+    config = _settings_file(directory)
     settings = ExperimentSettings.from_dict(json.loads(config.read_text()), source=str(config))
     benchmark = get_benchmark(settings.benchmark)
     runs = sorted(path for path in directory.glob("run-seed*") if (path / "front_real.csv").is_file())

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 
 import pandas as pd
 
@@ -49,4 +50,9 @@ def test_reproduce_runs_everything_and_a_killed_run_resumes_to_the_same_results(
     from gprl.cli.report import write_report
 
     assert "## gprl/MountainCar-v0" in write_report(out, ["cart-pole"]).read_text()
+    # a clone of the committed results has no shared data and model: the report is rebuilt all the same
+    shutil.rmtree(directory / "shared")
+    (out / "REPORT.md").unlink()
+    assert main(["reproduce", "--report-only", "--out", str(out)]) == 0
+    assert "## gprl/MountainCar-v0" in (out / "REPORT.md").read_text()
     assert main(["reproduce", "no-such-benchmark", "--out", str(out)]) == 2
