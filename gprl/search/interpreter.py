@@ -24,6 +24,8 @@ Nothing here imports DEAP: a tree is any sequence of nodes in prefix order with 
 
 from __future__ import annotations
 
+import math
+
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any, Protocol
@@ -265,9 +267,11 @@ class _TableBuilder:
         for position, column in recipe.variables:
             ids[position] = intern(("variable", group, column), 0, group, None)
         for position in recipe.constants:
-            ids[position] = intern(("constant", constant_value(tree[position], self.variable_column)), 0, SHARED, None)
+            value = constant_value(tree[position], self.variable_column)
+            # -0.0 == 0.0 (and hashes alike), yet x + -0.0 and x + 0.0 differ at x = -0.0: keep the sign
+            ids[position] = intern(("constant", value, math.copysign(1.0, value)), 0, SHARED, None)
         for position, value in recipe.fixed:
-            ids[position] = intern(("constant", value), 0, SHARED, None)
+            ids[position] = intern(("constant", value, 1.0), 0, SHARED, None)
         for position, name, child_positions, flags, height, reads_input in recipe.operations:
             children = tuple([ids[child] for child in child_positions])
             ids[position] = intern(("operation", name, children), height, group if reads_input else SHARED,
