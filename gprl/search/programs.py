@@ -7,7 +7,8 @@ and copies back. In a late paper-scale generation the table has ~2 * 10^5 distin
 time step moves the whole table through memory several times. Here each tree is a program
 over a few *registers* (one per node, one value per input row), and numba runs one program
 at a time over all its rows while its registers (a few KiB) stay in L1: inputs are read
-once and the action written once.
+once and the action written once. Leaves take no pass of their own
+(:mod:`gprl.search.program_kernels`).
 
 Exactness. The kernel computes only nodes whose float32 result IEEE 754 fixes: ``add``,
 ``sub``, ``mul``, protected ``div``, ``abs``, ``if_then_else``, ``gt``, ``lt``, ``and_``,
@@ -25,7 +26,6 @@ from __future__ import annotations
 import importlib.util
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -169,7 +169,9 @@ class TreePrograms:
         outputs = np.empty((len(rows), self.n_trees // max(self.n_groups, 1)), dtype=np.float32)
         if width and len(self.programs):
             sink = self._run(rows, starts, counts, width)
-            _scatter_kernel()(sink.numpy(), self._output_rows, self._output_groups, starts, counts, outputs)
+            from gprl.search.program_kernels import scatter_kernel
+
+            scatter_kernel()(sink.numpy(), self._output_rows, self._output_groups, starts, counts, outputs)
         return outputs
 
     @property
@@ -214,13 +216,15 @@ class TreePrograms:
         """
         import numba
 
+        from gprl.search.program_kernels import program_kernel
+
         tables = self.tables
         sink = torch.empty(tables.n_sink_rows, width, dtype=torch.float32)
         values = torch.empty(tables.n_externals, width, dtype=torch.float32)
         if width and len(self.programs):
             configure_numba_layer()
             numba.set_num_threads(max(1, min(kernel_threads(), numba.config.NUMBA_NUM_THREADS)))
-            kernel = _kernel()
+            kernel = program_kernel()
             start = 0
             for level, stop in enumerate(self._level_stops):
                 if stop > start:
@@ -293,111 +297,3 @@ class ProgramTables:
     @property
     def n_externals(self) -> int:
         return len(self.external_program)
-
-
-@lru_cache(maxsize=None)
-def _kernel() -> Any:
-    """Compile the program kernel (a few seconds, once; cached on disk by numba)."""
-    from numba import njit, prange
-
-    # No fastmath: every node rounds once, as its torch form does.
-    @njit(parallel=True, cache=True, nogil=True)
-    def run_programs(inputs, row_starts, row_counts, code, constants, starts, stops, roots, sinks, groups, programs, widest, epsilon,
-                     externals, sink):
-        n_programs = programs.shape[0]
-        width = sink.shape[1]
-        n_tasks = min(n_programs, TASKS)
-        per_task = (n_programs + n_tasks - 1) // n_tasks
-        for task in prange(n_tasks):
-            registers = np.empty((widest, width), dtype=np.float32)
-            for item in range(task * per_task, min(n_programs, (task + 1) * per_task)):
-                program = programs[item]
-                group = groups[program]
-                base, n_rows = row_starts[group], row_counts[group]
-                for instruction in range(starts[program], stops[program]):
-                    operation = code[instruction, 0]
-                    target = registers[code[instruction, 1]]
-                    if operation == VARIABLE:
-                        column = code[instruction, 2]
-                        for r in range(n_rows):
-                            target[r] = inputs[base + r, column]
-                        continue
-                    if operation == CONSTANT:
-                        value = constants[code[instruction, 2]]
-                        for r in range(n_rows):
-                            target[r] = value
-                        continue
-                    if operation == EXTERNAL:
-                        source = externals[code[instruction, 2]]
-                        for r in range(n_rows):
-                            target[r] = source[r]
-                        continue
-                    a = registers[code[instruction, 2]]
-                    b = registers[code[instruction, 3]]
-                    if operation == ADD:
-                        for r in range(n_rows):
-                            target[r] = a[r] + b[r]
-                    elif operation == SUB:
-                        for r in range(n_rows):
-                            target[r] = a[r] - b[r]
-                    elif operation == MUL:
-                        for r in range(n_rows):
-                            target[r] = a[r] * b[r]
-                    elif operation == DIV:
-                        for r in range(n_rows):
-                            target[r] = a[r] / b[r] if abs(b[r]) > epsilon else np.float32(1.0)
-                    elif operation == ABS:
-                        for r in range(n_rows):
-                            target[r] = abs(a[r])
-                    elif operation == TANH:  # x P(x²) / Q(x²) on [-7.9, 7.9]: relative error < 4e-7
-                        for r in range(n_rows):
-                            x = min(max(a[r], -TANH_CLIP), TANH_CLIP)
-                            s = x * x
-                            p = TANH_P[6]
-                            for k in range(5, -1, -1):
-                                p = p * s + TANH_P[k]
-                            q = TANH_Q[3]
-                            for k in range(2, -1, -1):
-                                q = q * s + TANH_Q[k]
-                            target[r] = a[r] if abs(a[r]) < TANH_LINEAR else x * p / q
-                    elif operation == IF:
-                        c = registers[code[instruction, 4]]
-                        for r in range(n_rows):
-                            target[r] = b[r] if a[r] != 0 else c[r]
-                    elif operation == GT:
-                        for r in range(n_rows):
-                            target[r] = np.float32(1.0) if a[r] > b[r] else np.float32(0.0)
-                    elif operation == LT:
-                        for r in range(n_rows):
-                            target[r] = np.float32(1.0) if a[r] < b[r] else np.float32(0.0)
-                    elif operation == AND:
-                        for r in range(n_rows):
-                            target[r] = np.float32(1.0) if (a[r] != 0 and b[r] != 0) else np.float32(0.0)
-                    elif operation == OR:
-                        for r in range(n_rows):
-                            target[r] = np.float32(1.0) if (a[r] != 0 or b[r] != 0) else np.float32(0.0)
-                root = registers[roots[program]]
-                out = sink[sinks[program]]
-                for r in range(n_rows):
-                    out[r] = root[r]
-
-    return run_programs
-
-
-@lru_cache(maxsize=None)
-def _scatter_kernel() -> Any:
-    """Copy the trees' sink rows into the row-major outputs of :meth:`TreePrograms.evaluate_segments`."""
-    from numba import njit, prange
-
-    @njit(parallel=True, cache=True, nogil=True)
-    def scatter(sink, output_rows, output_groups, starts, counts, outputs):
-        n_outputs = outputs.shape[1]
-        for item in prange(output_rows.shape[0]):
-            group = output_groups[item]
-            column = item % n_outputs
-            source = sink[output_rows[item]]
-            base = starts[group]
-            for r in range(counts[group]):
-                outputs[base + r, column] = source[r]
-
-    return scatter

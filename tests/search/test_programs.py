@@ -137,3 +137,25 @@ def test_each_slab_is_told_exactly_the_input_columns_its_trees_read_also_in_a_su
     kept = np.array([29, 4, 17])
     offsets, columns = compiled.subset(kept).used_inputs_by_group()
     assert [columns[offsets[j]: offsets[j + 1]].tolist() for j in range(len(kept))] == [read(g) for g in kept]
+
+
+def test_constant_and_variable_operands_on_either_side_compute_as_the_node_table():
+    """Leaves have no pass of their own: + - * / > < read a constant operand directly, other
+    operations get it written out, and a column read by many leaves is loaded once per group."""
+    primitive_set = default_primitive_set(VARIABLES)
+    constants = ["0.0", "-0.0", "1e-07", "-1e-07", "1e-06", "2.5", "-3.0", "3e+38"]
+    expressions = [f"{op}(theta, {c})" for op in ("add", "sub", "mul", "div") for c in constants]
+    expressions += [f"{op}({c}, rho)" for op in ("add", "sub", "mul", "div") for c in constants]
+    expressions += [f"if_then_else({op}(theta, {c}), {c}, rho)" for op in ("gt", "lt") for c in constants]
+    expressions += [f"if_then_else({op}({c}, theta), theta, {c})" for op in ("gt", "lt") for c in constants]
+    expressions += ["abs(-3.0)", "tanh(2.5)", "add(2.5, -3.0)", "div(1e-07, 0.0)", "2.5", "theta",
+                    "if_then_else(and_(gt(theta, 1.0), true), theta, 2.0)", "if_then_else(or_(false, lt(rho, 0.0)), 1.0, rho)",
+                    "mul(add(theta, theta), sub(theta, div(theta, rho)))", "if_then_else(true, theta, -3.0)"]
+    trees = [gp.PrimitiveTree.from_string(text, primitive_set.pset) for text in expressions]
+    rng = np.random.default_rng(3)
+    groups = np.arange(len(trees)) % 4  # several groups: a column loaded for one is reloaded for the next
+    inputs = _inputs(rng, 4, 30)
+    table = compile_population(trees, primitive_set, input_index=groups, backend="torch")
+    compiled = compile_population(trees, primitive_set, input_index=groups)
+    assert isinstance(compiled, programs.TreePrograms)
+    assert _same(compiled.evaluate(inputs), table.evaluate(inputs))

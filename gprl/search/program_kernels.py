@@ -1,0 +1,223 @@
+"""The compiled passes of :class:`~gprl.search.programs.TreePrograms`: run the programs, scatter
+their outputs.
+
+Leaves cost no pass of their own. Half the nodes of a tree are leaves, and a register per leaf
+meant a pass over the rows per leaf: a copy of an input column or a fill with a constant,
+written to be read once by its parent. Here
+
+* a variable leaf names the column's own register row: a task copies a column in when a
+  program of a new group first reads it, and every later leaf of that column in that group
+  reads the same row (a regression population shares one group, so each column is copied once
+  per task);
+* a constant leaf only records its value, and ``+ − × ÷ > <`` with a constant operand read
+  the value instead of a register; any other operation (``abs``, ``if``, ``and``, ...) gets
+  the constant written into the leaf's register first, as before.
+
+Each node still computes the same float32 operation on the same values, so every output is
+the one the kernel gave with a register per leaf, bit for bit (tests hold the kernel against
+the torch interpreter).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+
+from gprl.search.programs import (
+    ABS, ADD, AND, CONSTANT, DIV, EXTERNAL, GT, IF, LT, MUL, OR, SUB, TANH, TANH_CLIP, TANH_LINEAR, TANH_P, TANH_Q,
+    TASKS, VARIABLE,
+)
+
+# What a register holds (``kind``): rows of values, or only the index of a constant.
+_ROWS, _CONSTANT = 0, 1
+
+
+@lru_cache(maxsize=None)
+def program_kernel() -> Any:
+    """Compile the program kernel (a few seconds, once; cached on disk by numba)."""
+    from numba import njit, prange
+
+    # No fastmath: every node rounds once, as its torch form does.
+    @njit(parallel=True, cache=True, nogil=True)
+    def run_programs(inputs, row_starts, row_counts, code, constants, starts, stops, roots, sinks, groups, programs, widest, epsilon,
+                     externals, sink):
+        n_programs = programs.shape[0]
+        n_inputs = inputs.shape[1]
+        width = sink.shape[1]
+        n_tasks = min(n_programs, TASKS)
+        per_task = (n_programs + n_tasks - 1) // n_tasks
+        for task in prange(n_tasks):
+            # rows 0 .. widest-1: the nodes' registers; widest + c: input column c of group loaded[c]
+            registers = np.empty((widest + n_inputs, width), dtype=np.float32)
+            loaded = np.full(n_inputs, -1, dtype=np.int64)
+            row_of = np.zeros(widest, dtype=np.int64)  # the register row a node's value is in
+            kind = np.zeros(widest, dtype=np.int64)
+            held = np.zeros(widest, dtype=np.float32)  # a constant node's value
+            for item in range(task * per_task, min(n_programs, (task + 1) * per_task)):
+                program = programs[item]
+                group = groups[program]
+                base, n_rows = row_starts[group], row_counts[group]
+                for instruction in range(starts[program], stops[program]):
+                    operation = code[instruction, 0]
+                    node = code[instruction, 1]
+                    if operation == VARIABLE:
+                        column = code[instruction, 2]
+                        if loaded[column] != group:
+                            column_row = registers[widest + column]
+                            for r in range(n_rows):
+                                column_row[r] = inputs[base + r, column]
+                            loaded[column] = group
+                        row_of[node] = widest + column
+                        kind[node] = _ROWS
+                        continue
+                    if operation == CONSTANT:
+                        held[node] = constants[code[instruction, 2]]
+                        row_of[node] = node
+                        kind[node] = _CONSTANT
+                        continue
+                    row_of[node] = node
+                    kind[node] = _ROWS
+                    target = registers[node]
+                    if operation == EXTERNAL:
+                        source = externals[code[instruction, 2]]
+                        for r in range(n_rows):
+                            target[r] = source[r]
+                        continue
+                    first, second = code[instruction, 2], code[instruction, 3]
+                    if operation == ADD or operation == SUB or operation == MUL or operation == DIV or operation == GT or operation == LT:
+                        if kind[second] == _CONSTANT and kind[first] == _ROWS:  # a (op) value
+                            a = registers[row_of[first]]
+                            value = held[second]
+                            if operation == ADD:
+                                for r in range(n_rows):
+                                    target[r] = a[r] + value
+                            elif operation == SUB:
+                                for r in range(n_rows):
+                                    target[r] = a[r] - value
+                            elif operation == MUL:
+                                for r in range(n_rows):
+                                    target[r] = a[r] * value
+                            elif operation == DIV:
+                                if abs(value) > epsilon:
+                                    for r in range(n_rows):
+                                        target[r] = a[r] / value
+                                else:
+                                    for r in range(n_rows):
+                                        target[r] = np.float32(1.0)
+                            elif operation == GT:
+                                for r in range(n_rows):
+                                    target[r] = np.float32(1.0) if a[r] > value else np.float32(0.0)
+                            else:
+                                for r in range(n_rows):
+                                    target[r] = np.float32(1.0) if a[r] < value else np.float32(0.0)
+                            continue
+                        if kind[first] == _CONSTANT and kind[second] == _ROWS:  # value (op) b
+                            value = held[first]
+                            b = registers[row_of[second]]
+                            if operation == ADD:
+                                for r in range(n_rows):
+                                    target[r] = value + b[r]
+                            elif operation == SUB:
+                                for r in range(n_rows):
+                                    target[r] = value - b[r]
+                            elif operation == MUL:
+                                for r in range(n_rows):
+                                    target[r] = value * b[r]
+                            elif operation == DIV:
+                                for r in range(n_rows):
+                                    target[r] = value / b[r] if abs(b[r]) > epsilon else np.float32(1.0)
+                            elif operation == GT:
+                                for r in range(n_rows):
+                                    target[r] = np.float32(1.0) if value > b[r] else np.float32(0.0)
+                            else:
+                                for r in range(n_rows):
+                                    target[r] = np.float32(1.0) if value < b[r] else np.float32(0.0)
+                            continue
+                    n_arguments = 1 if operation == ABS or operation == TANH else (3 if operation == IF else 2)
+                    for slot in range(n_arguments):  # operations without a constant form read registers
+                        argument = code[instruction, 2 + slot]
+                        if kind[argument] == _CONSTANT:
+                            filled = registers[argument]
+                            value = held[argument]
+                            for r in range(n_rows):
+                                filled[r] = value
+                            kind[argument] = _ROWS
+                    a = registers[row_of[first]]
+                    if operation == ABS:
+                        for r in range(n_rows):
+                            target[r] = abs(a[r])
+                        continue
+                    if operation == TANH:  # x P(x²) / Q(x²) on [-7.9, 7.9]: relative error < 4e-7
+                        for r in range(n_rows):
+                            x = min(max(a[r], -TANH_CLIP), TANH_CLIP)
+                            s = x * x
+                            p = TANH_P[6]
+                            for k in range(5, -1, -1):
+                                p = p * s + TANH_P[k]
+                            q = TANH_Q[3]
+                            for k in range(2, -1, -1):
+                                q = q * s + TANH_Q[k]
+                            target[r] = a[r] if abs(a[r]) < TANH_LINEAR else x * p / q
+                        continue
+                    b = registers[row_of[second]]
+                    if operation == ADD:
+                        for r in range(n_rows):
+                            target[r] = a[r] + b[r]
+                    elif operation == SUB:
+                        for r in range(n_rows):
+                            target[r] = a[r] - b[r]
+                    elif operation == MUL:
+                        for r in range(n_rows):
+                            target[r] = a[r] * b[r]
+                    elif operation == DIV:
+                        for r in range(n_rows):
+                            target[r] = a[r] / b[r] if abs(b[r]) > epsilon else np.float32(1.0)
+                    elif operation == IF:
+                        c = registers[row_of[code[instruction, 4]]]
+                        for r in range(n_rows):
+                            target[r] = b[r] if a[r] != 0 else c[r]
+                    elif operation == GT:
+                        for r in range(n_rows):
+                            target[r] = np.float32(1.0) if a[r] > b[r] else np.float32(0.0)
+                    elif operation == LT:
+                        for r in range(n_rows):
+                            target[r] = np.float32(1.0) if a[r] < b[r] else np.float32(0.0)
+                    elif operation == AND:
+                        for r in range(n_rows):
+                            target[r] = np.float32(1.0) if (a[r] != 0 and b[r] != 0) else np.float32(0.0)
+                    elif operation == OR:
+                        for r in range(n_rows):
+                            target[r] = np.float32(1.0) if (a[r] != 0 or b[r] != 0) else np.float32(0.0)
+                root = roots[program]
+                out = sink[sinks[program]]
+                if kind[root] == _CONSTANT:  # a tree that is one constant
+                    value = held[root]
+                    for r in range(n_rows):
+                        out[r] = value
+                else:
+                    result = registers[row_of[root]]
+                    for r in range(n_rows):
+                        out[r] = result[r]
+
+    return run_programs
+
+
+@lru_cache(maxsize=None)
+def scatter_kernel() -> Any:
+    """Copy the trees' sink rows into the row-major outputs of :meth:`TreePrograms.evaluate_segments`."""
+    from numba import njit, prange
+
+    @njit(parallel=True, cache=True, nogil=True)
+    def scatter(sink, output_rows, output_groups, starts, counts, outputs):
+        n_outputs = outputs.shape[1]
+        for item in prange(output_rows.shape[0]):
+            group = output_groups[item]
+            column = item % n_outputs
+            source = sink[output_rows[item]]
+            base = starts[group]
+            for r in range(counts[group]):
+                outputs[base + r, column] = source[r]
+
+    return scatter
