@@ -13,6 +13,14 @@ written to be read once by its parent. Here
   the value instead of a register; any other operation (``abs``, ``if``, ``and``, ...) gets
   the constant written into the leaf's register first, as before.
 
+For a regression error the trees' outputs need not be stored at all: a program that computes a
+tree's output may add the tree's loss over its rows to a total instead
+(:meth:`~gprl.search.programs.TreePrograms.add_losses`). Its rows are summed in
+``LOSS_LANES`` interleaved partial sums (row r into lane r mod 8, the lanes then added pairwise):
+one float64 sum in row order waits four cycles per row for the previous addition, longer than
+the tree takes to compute the row. :mod:`gprl.regression.fitness` sums stored outputs in the
+same order.
+
 Each node still computes the same float32 operation on the same values, so every output is
 the one the kernel gave with a register per leaf, bit for bit (tests hold the kernel against
 the torch interpreter).
@@ -30,6 +38,7 @@ from gprl.search.programs import (
     TASKS, VARIABLE,
 )
 
+LOSS_LANES = 8  # partial sums of a tree's losses (see the module docstring); the reduction adds them pairwise
 # What a register holds (``kind``): rows of values, or only the index of a constant.
 _ROWS, _CONSTANT = 0, 1
 
@@ -42,7 +51,7 @@ def program_kernel() -> Any:
     # No fastmath: every node rounds once, as its torch form does.
     @njit(parallel=True, cache=True, nogil=True)
     def run_programs(inputs, row_starts, row_counts, code, constants, starts, stops, roots, sinks, groups, programs, widest, epsilon,
-                     externals, sink):
+                     externals, sink, targets, low, high, absolute, totals, finite):
         n_programs = programs.shape[0]
         n_inputs = inputs.shape[1]
         width = sink.shape[1]
@@ -55,6 +64,7 @@ def program_kernel() -> Any:
             row_of = np.zeros(widest, dtype=np.int64)  # the register row a node's value is in
             kind = np.zeros(widest, dtype=np.int64)
             held = np.zeros(widest, dtype=np.float32)  # a constant node's value
+            lanes = np.zeros(LOSS_LANES)
             for item in range(task * per_task, min(n_programs, (task + 1) * per_task)):
                 program = programs[item]
                 group = groups[program]
@@ -191,13 +201,27 @@ def program_kernel() -> Any:
                         for r in range(n_rows):
                             target[r] = np.float32(1.0) if (a[r] != 0 or b[r] != 0) else np.float32(0.0)
                 root = roots[program]
-                out = sink[sinks[program]]
                 if kind[root] == _CONSTANT:  # a tree that is one constant
+                    filled = registers[root]
                     value = held[root]
                     for r in range(n_rows):
-                        out[r] = value
+                        filled[r] = value
+                result = registers[row_of[root]]
+                tree = sinks[program]
+                if tree < totals.shape[0]:  # a tree's output, reduced to its loss instead of stored
+                    for k in range(LOSS_LANES):
+                        lanes[k] = 0.0
+                    ok = finite[tree]
+                    for r in range(n_rows):
+                        value = np.float64(result[r])
+                        if not np.isfinite(value):
+                            ok = False
+                        residual = min(max(value, low), high) - targets[base + r]
+                        lanes[r % LOSS_LANES] += abs(residual) if absolute else residual * residual
+                    totals[tree] += ((lanes[0] + lanes[1]) + (lanes[2] + lanes[3])) + ((lanes[4] + lanes[5]) + (lanes[6] + lanes[7]))
+                    finite[tree] = ok
                 else:
-                    result = registers[row_of[root]]
+                    out = sink[tree]
                     for r in range(n_rows):
                         out[r] = result[r]
 

@@ -44,6 +44,7 @@ TANH_Q = np.array([4.89352518554385e-03, 2.26843463243900e-03, 1.18534705686654e
                   dtype=np.float32)
 TANH_CLIP, TANH_LINEAR = np.float32(7.90531110763549805), np.float32(0.0004)
 TASKS = 64  # groups of programs handed to the threads; each allocates its registers once
+_NO_TARGETS, _NO_TOTALS, _NO_FINITE = np.zeros(0), np.zeros(0), np.zeros(0, dtype=np.bool_)  # no losses
 
 
 def available() -> bool:
@@ -208,11 +209,33 @@ class TreePrograms:
             self._reads = (owner[leaf], tables.code[instructions[leaf], 2].astype(np.int64))
         return self._reads
 
-    def _run(self, rows: np.ndarray, starts: np.ndarray, counts: np.ndarray, width: int) -> torch.Tensor:
+    def add_losses(self, inputs: np.ndarray, targets: np.ndarray, *, low: float, high: float, absolute: bool,
+                   totals: np.ndarray, finite: np.ndarray) -> None:
+        """Add each tree's loss over the rows to ``totals``, without storing its outputs.
+
+        The loss of a row is ``|clip(y, low, high) - target|`` (``absolute``) or its square,
+        summed in float64 in row order; ``finite[t]`` becomes False where tree ``t``'s output is
+        not finite. One group, all trees (not a subset).
+
+        Args:
+            inputs: ``(n_rows, n_inputs)`` float32; ``targets``: ``(n_rows,)`` float64.
+            totals, finite: ``(n_trees,)`` float64 and bool, updated in place.
+        """
+        if self.n_groups != 1 or len(self.tree_rows) != len(self.tables.tree_program):
+            raise ValueError("add_losses needs the trees of one input group, all of them (not a subset).")
+        rows = np.ascontiguousarray(inputs, dtype=np.float32)
+        loss = (np.ascontiguousarray(targets, dtype=np.float64), np.float64(low), np.float64(high), bool(absolute),
+                totals, finite)
+        n_rows = len(rows)
+        self._run(rows, np.zeros(1, dtype=np.int64), np.full(1, n_rows, dtype=np.int64), n_rows, loss=loss)
+
+    def _run(self, rows: np.ndarray, starts: np.ndarray, counts: np.ndarray, width: int,
+             loss: tuple[Any, ...] | None = None) -> torch.Tensor:
         """Run every program on its group's rows; the sink, ``(n_sink_rows, width)``.
 
         A group with fewer than ``width`` rows leaves the rest of its sink rows unset; an
         external's torch function computes on them too (elementwise, its results unread).
+        With ``loss`` (``add_losses``' arguments), the trees' rows of the sink stay unset.
         """
         import numba
 
@@ -225,13 +248,15 @@ class TreePrograms:
             configure_numba_layer()
             numba.set_num_threads(max(1, min(kernel_threads(), numba.config.NUMBA_NUM_THREADS)))
             kernel = program_kernel()
+            if loss is None:  # no tree's output is a loss: every sink row is stored
+                loss = (_NO_TARGETS, np.float64(0.0), np.float64(0.0), False, _NO_TOTALS, _NO_FINITE)
             start = 0
             for level, stop in enumerate(self._level_stops):
                 if stop > start:
                     kernel(rows, starts, counts, tables.code, tables.constants, tables.program_start,
                            tables.program_stop, tables.program_root, tables.program_sink, self.program_group,
                            self.programs[start:stop], tables.widest, np.float32(tables.epsilon),
-                           values.numpy(), sink.numpy())
+                           values.numpy(), sink.numpy(), *loss)
                 start = stop
                 for block in self._blocks[level]:
                     arguments = [sink.index_select(0, argument_rows) for argument_rows in block.arguments]

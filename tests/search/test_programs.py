@@ -10,6 +10,7 @@ from deap import gp
 from gprl.gp.primitive import Primitive
 from gprl.gp.primitive_set import default_primitive_set
 from gprl.search import programs
+from gprl.regression.fitness import _loss_kernel
 from gprl.search.interpreter import compile_population
 from tests.search.test_interpreter import VARIABLES, random_inputs, random_tree
 
@@ -159,3 +160,30 @@ def test_constant_and_variable_operands_on_either_side_compute_as_the_node_table
     compiled = compile_population(trees, primitive_set, input_index=groups)
     assert isinstance(compiled, programs.TreePrograms)
     assert _same(compiled.evaluate(inputs), table.evaluate(inputs))
+
+
+@pytest.mark.parametrize("absolute", [False, True])
+def test_losses_added_in_the_kernel_equal_those_of_the_stored_outputs(absolute):
+    """A regression error needs no outputs stored: the kernel's sums are those of a pass over them."""
+    primitive_set = _primitive_set_with_user_nodes()  # user primitives: external nodes, several levels
+    rng = np.random.default_rng(5)
+    trees = [random_tree(primitive_set, rng, max_depth=5) for _ in range(300)]
+    inputs = _inputs(rng, 1, 500)[0].numpy()
+    targets = rng.normal(size=500)
+    compiled = compile_population(trees, primitive_set, kernel_tanh=True)
+    assert compiled.tables.n_externals > 0
+    totals, finite = np.zeros(len(trees)), np.ones(len(trees), dtype=bool)
+    for start in range(0, 500, 128):  # in chunks, as the regression fitness calls it
+        compiled.add_losses(inputs[start:start + 128], targets[start:start + 128], low=-5.0, high=5.0,
+                            absolute=absolute, totals=totals, finite=finite)
+    outputs = compiled.evaluate(torch.from_numpy(inputs)).numpy()
+    expected, expected_finite = np.zeros(len(trees)), np.ones(len(trees), dtype=bool)
+    for start in range(0, 500, 128):  # the regression fitness's pass over stored outputs, chunk by chunk
+        _loss_kernel()(np.ascontiguousarray(outputs[:, start:start + 128]), targets[start:start + 128],
+                       np.float64(-5.0), np.float64(5.0), absolute, expected, expected_finite)
+    assert np.array_equal(totals, expected, equal_nan=True) and np.array_equal(finite, expected_finite)
+    reference = np.clip(outputs.astype(np.float64), -5.0, 5.0) - targets  # and both are the loss, summed
+    reference = (np.abs(reference) if absolute else reference**2).sum(axis=1)
+    np.testing.assert_allclose(totals[finite], reference[finite], rtol=1e-12)
+    assert np.array_equal(finite, np.isfinite(outputs).all(axis=1))
+    assert not finite.all() and finite.any()
