@@ -17,7 +17,6 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from functools import lru_cache
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -122,9 +121,11 @@ class RegressionError:
         total = np.zeros(len(trees))
         finite = np.ones(len(trees), dtype=bool)
         low, high = self.output_bounds if self.output_bounds is not None else (-np.inf, np.inf)
+        from gprl.search.program_kernels import stored_loss_kernel
+
         absolute = self.metric == "mae"
         fused = callable(getattr(population, "add_losses", None))  # compiled programs: no outputs stored
-        accumulate = None if fused else _loss_kernel()
+        accumulate = None if fused else stored_loss_kernel()
         inputs = self._inputs.numpy()
         for start in range(0, len(self._targets), self.chunk_rows):
             stop = min(start + self.chunk_rows, len(self._targets))
@@ -137,31 +138,3 @@ class RegressionError:
         mean = total / len(self._targets)
         errors = np.sqrt(mean) if self.metric == "rmse" else mean
         return np.where(finite, errors, np.inf)
-
-
-@lru_cache(maxsize=None)
-def _loss_kernel() -> Any:
-    """One pass over a chunk's predictions per tree: clip, residual, |r| or r², finiteness.
-
-    Summed as :meth:`TreePrograms.add_losses <gprl.search.programs.TreePrograms.add_losses>`
-    sums them (``LOSS_LANES`` interleaved partial sums), so both paths give the same errors.
-    """
-    from numba import njit, prange
-
-    from gprl.search.program_kernels import LOSS_LANES
-
-    @njit(parallel=True, cache=True, nogil=True)
-    def accumulate(predictions, targets, low, high, absolute, total, finite):
-        for tree in prange(predictions.shape[0]):
-            lanes = np.zeros(LOSS_LANES)
-            ok = finite[tree]
-            for r in range(predictions.shape[1]):
-                value = np.float64(predictions[tree, r])
-                if not np.isfinite(value):
-                    ok = False
-                residual = min(max(value, low), high) - targets[r]
-                lanes[r % LOSS_LANES] += abs(residual) if absolute else residual * residual
-            total[tree] += ((lanes[0] + lanes[1]) + (lanes[2] + lanes[3])) + ((lanes[4] + lanes[5]) + (lanes[6] + lanes[7]))
-            finite[tree] = ok
-
-    return accumulate

@@ -16,9 +16,9 @@ written to be read once by its parent. Here
 For a regression error the trees' outputs need not be stored at all: a program that computes a
 tree's output may add the tree's loss over its rows to a total instead
 (:meth:`~gprl.search.programs.TreePrograms.add_losses`). Its rows are summed in
-``LOSS_LANES`` interleaved partial sums (row r into lane r mod 8, the lanes then added pairwise):
-one float64 sum in row order waits four cycles per row for the previous addition, longer than
-the tree takes to compute the row. :mod:`gprl.regression.fitness` sums stored outputs in the
+``LOSS_LANES`` interleaved partial sums (row r into lane r mod 8, the lanes then added pairwise;
+:func:`loss_helpers`): one float64 sum in row order waits four cycles per row for the previous
+addition, longer than the tree takes to compute the row. :mod:`gprl.regression.fitness` sums stored outputs in the
 same order.
 
 Each node still computes the same float32 operation on the same values, so every output is
@@ -48,8 +48,12 @@ def program_kernel() -> Any:
     """Compile the program kernel (a few seconds, once; cached on disk by numba)."""
     from numba import njit, prange
 
-    # No fastmath: every node rounds once, as its torch form does.
-    @njit(parallel=True, cache=True, nogil=True)
+    # The loss helpers are module globals: a kernel calling a closure's kernels is compiled again
+    # in every process (numba cannot cache it). No fastmath: every node rounds once, as its torch
+    # form does. The numpy error model: no
+    # division-by-zero check (the protected division never divides by zero), which kept the
+    # division's loop scalar, ten times slower.
+    @njit(parallel=True, cache=True, nogil=True, error_model="numpy")
     def run_programs(inputs, row_starts, row_counts, code, constants, starts, stops, roots, sinks, groups, programs, widest, epsilon,
                      externals, sink, targets, low, high, absolute, totals, finite):
         n_programs = programs.shape[0]
@@ -64,7 +68,7 @@ def program_kernel() -> Any:
             row_of = np.zeros(widest, dtype=np.int64)  # the register row a node's value is in
             kind = np.zeros(widest, dtype=np.int64)
             held = np.zeros(widest, dtype=np.float32)  # a constant node's value
-            lanes = np.zeros(LOSS_LANES)
+            losses = np.empty(width)
             for item in range(task * per_task, min(n_programs, (task + 1) * per_task)):
                 program = programs[item]
                 group = groups[program]
@@ -137,7 +141,8 @@ def program_kernel() -> Any:
                                     target[r] = value * b[r]
                             elif operation == DIV:
                                 for r in range(n_rows):
-                                    target[r] = value / b[r] if abs(b[r]) > epsilon else np.float32(1.0)
+                                    quotient = value / b[r]
+                                    target[r] = quotient if abs(b[r]) > epsilon else np.float32(1.0)
                             elif operation == GT:
                                 for r in range(n_rows):
                                     target[r] = np.float32(1.0) if value > b[r] else np.float32(0.0)
@@ -183,11 +188,13 @@ def program_kernel() -> Any:
                             target[r] = a[r] * b[r]
                     elif operation == DIV:
                         for r in range(n_rows):
-                            target[r] = a[r] / b[r] if abs(b[r]) > epsilon else np.float32(1.0)
+                            quotient = a[r] / b[r]
+                            target[r] = quotient if abs(b[r]) > epsilon else np.float32(1.0)
                     elif operation == IF:
                         c = registers[row_of[code[instruction, 4]]]
-                        for r in range(n_rows):
-                            target[r] = b[r] if a[r] != 0 else c[r]
+                        for r in range(n_rows):  # both branches loaded first: then the loop vectorises
+                            then, otherwise = b[r], c[r]
+                            target[r] = then if a[r] != np.float32(0.0) else otherwise
                     elif operation == GT:
                         for r in range(n_rows):
                             target[r] = np.float32(1.0) if a[r] > b[r] else np.float32(0.0)
@@ -209,23 +216,69 @@ def program_kernel() -> Any:
                 result = registers[row_of[root]]
                 tree = sinks[program]
                 if tree < totals.shape[0]:  # a tree's output, reduced to its loss instead of stored
-                    for k in range(LOSS_LANES):
-                        lanes[k] = 0.0
-                    ok = finite[tree]
                     for r in range(n_rows):
-                        value = np.float64(result[r])
-                        if not np.isfinite(value):
-                            ok = False
-                        residual = min(max(value, low), high) - targets[base + r]
-                        lanes[r % LOSS_LANES] += abs(residual) if absolute else residual * residual
-                    totals[tree] += ((lanes[0] + lanes[1]) + (lanes[2] + lanes[3])) + ((lanes[4] + lanes[5]) + (lanes[6] + lanes[7]))
-                    finite[tree] = ok
+                        losses[r] = _row_loss(result[r], targets[base + r], low, high, absolute)
+                    chunk = _lane_sum(losses, n_rows)
+                    totals[tree] += chunk
+                    finite[tree] = finite[tree] and np.isfinite(chunk)
                 else:
                     out = sink[tree]
                     for r in range(n_rows):
                         out[r] = result[r]
 
     return run_programs
+
+
+@lru_cache(maxsize=None)
+def loss_helpers() -> tuple[Any, Any]:
+    """A row's loss and the lanes' sum, inlined into the kernels that reduce losses (here and
+    :mod:`gprl.regression.fitness`), so both sum alike.
+
+    ``row_loss``: ``|clip(y) - target|`` or its square, plus ``y - y`` (0 for a finite ``y``,
+    NaN otherwise), so a sum is finite exactly when every prediction was (float64 squares of
+    float32 values cannot overflow). ``lane_sum``: row r into lane r mod ``LOSS_LANES``, the
+    lanes added pairwise. The loss pass is elementwise and the lanes are independent chains,
+    so LLVM vectorises the one and the processor overlaps the other.
+    """
+    from numba import njit
+
+    @njit(inline="always", error_model="numpy")
+    def row_loss(prediction, target, low, high, absolute):
+        value = np.float64(prediction)
+        residual = min(max(value, low), high) - target
+        return (abs(residual) if absolute else residual * residual) + (value - value)
+
+    @njit(inline="always", error_model="numpy")
+    def lane_sum(losses, n_rows):
+        s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = 0.0
+        blocks = n_rows - n_rows % LOSS_LANES
+        for r in range(0, blocks, LOSS_LANES):
+            s0 += losses[r]
+            s1 += losses[r + 1]
+            s2 += losses[r + 2]
+            s3 += losses[r + 3]
+            s4 += losses[r + 4]
+            s5 += losses[r + 5]
+            s6 += losses[r + 6]
+            s7 += losses[r + 7]
+        tail = n_rows - blocks  # the last rows go to lanes 0, 1, ... as r mod LOSS_LANES says
+        if tail > 0:
+            s0 += losses[blocks]
+        if tail > 1:
+            s1 += losses[blocks + 1]
+        if tail > 2:
+            s2 += losses[blocks + 2]
+        if tail > 3:
+            s3 += losses[blocks + 3]
+        if tail > 4:
+            s4 += losses[blocks + 4]
+        if tail > 5:
+            s5 += losses[blocks + 5]
+        if tail > 6:
+            s6 += losses[blocks + 6]
+        return ((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7))
+
+    return row_loss, lane_sum
 
 
 @lru_cache(maxsize=None)
@@ -245,3 +298,30 @@ def scatter_kernel() -> Any:
                 outputs[base + r, column] = source[r]
 
     return scatter
+
+
+@lru_cache(maxsize=None)
+def stored_loss_kernel() -> Any:
+    """One pass over a chunk's predictions per tree: clip, residual, |r| or r², finiteness.
+
+    For populations without :meth:`TreePrograms.add_losses
+    <gprl.search.programs.TreePrograms.add_losses>` (the torch interpreter); summed as it sums,
+    so both paths give the same errors.
+    """
+    from numba import njit, prange
+
+    @njit(parallel=True, cache=True, nogil=True, error_model="numpy")
+    def accumulate(predictions, targets, low, high, absolute, total, finite):
+        n_rows = predictions.shape[1]
+        for tree in prange(predictions.shape[0]):
+            losses = np.empty(n_rows)
+            for r in range(n_rows):
+                losses[r] = _row_loss(predictions[tree, r], targets[r], low, high, absolute)
+            chunk = _lane_sum(losses, n_rows)
+            total[tree] += chunk
+            finite[tree] = finite[tree] and np.isfinite(chunk)
+
+    return accumulate
+
+
+_row_loss, _lane_sum = loss_helpers()

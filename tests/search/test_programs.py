@@ -10,7 +10,7 @@ from deap import gp
 from gprl.gp.primitive import Primitive
 from gprl.gp.primitive_set import default_primitive_set
 from gprl.search import programs
-from gprl.regression.fitness import _loss_kernel
+from gprl.search.program_kernels import stored_loss_kernel
 from gprl.search.interpreter import compile_population
 from tests.search.test_interpreter import VARIABLES, random_inputs, random_tree
 
@@ -179,7 +179,7 @@ def test_losses_added_in_the_kernel_equal_those_of_the_stored_outputs(absolute):
     outputs = compiled.evaluate(torch.from_numpy(inputs)).numpy()
     expected, expected_finite = np.zeros(len(trees)), np.ones(len(trees), dtype=bool)
     for start in range(0, 500, 128):  # the regression fitness's pass over stored outputs, chunk by chunk
-        _loss_kernel()(np.ascontiguousarray(outputs[:, start:start + 128]), targets[start:start + 128],
+        stored_loss_kernel()(np.ascontiguousarray(outputs[:, start:start + 128]), targets[start:start + 128],
                        np.float64(-5.0), np.float64(5.0), absolute, expected, expected_finite)
     assert np.array_equal(totals, expected, equal_nan=True) and np.array_equal(finite, expected_finite)
     reference = np.clip(outputs.astype(np.float64), -5.0, 5.0) - targets  # and both are the loss, summed
