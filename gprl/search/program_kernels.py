@@ -201,12 +201,14 @@ def program_kernel() -> Any:
                     elif operation == LT:
                         for r in range(n_rows):
                             target[r] = np.float32(1.0) if a[r] < b[r] else np.float32(0.0)
-                    elif operation == AND:
+                    elif operation == AND:  # both operands compared first: no short circuit, a vector loop
                         for r in range(n_rows):
-                            target[r] = np.float32(1.0) if (a[r] != 0 and b[r] != 0) else np.float32(0.0)
+                            left, right = a[r] != np.float32(0.0), b[r] != np.float32(0.0)
+                            target[r] = np.float32(1.0) if left & right else np.float32(0.0)
                     elif operation == OR:
                         for r in range(n_rows):
-                            target[r] = np.float32(1.0) if (a[r] != 0 or b[r] != 0) else np.float32(0.0)
+                            left, right = a[r] != np.float32(0.0), b[r] != np.float32(0.0)
+                            target[r] = np.float32(1.0) if left | right else np.float32(0.0)
                 root = roots[program]
                 if kind[root] == _CONSTANT:  # a tree that is one constant
                     filled = registers[root]
