@@ -68,7 +68,7 @@ def program_kernel() -> Any:
             row_of = np.zeros(widest, dtype=np.int64)  # the register row a node's value is in
             kind = np.zeros(widest, dtype=np.int64)
             held = np.zeros(widest, dtype=np.float32)  # a constant node's value
-            losses = np.empty(width)
+            losses = np.empty(width + LOSS_LANES)
             for item in range(task * per_task, min(n_programs, (task + 1) * per_task)):
                 program = programs[item]
                 group = groups[program]
@@ -251,9 +251,11 @@ def loss_helpers() -> tuple[Any, Any]:
         return (abs(residual) if absolute else residual * residual) + (value - value)
 
     @njit(inline="always", error_model="numpy")
-    def lane_sum(losses, n_rows):
+    def lane_sum(losses, n_rows):  # losses: room for n_rows + LOSS_LANES
+        blocks = -(-n_rows // LOSS_LANES) * LOSS_LANES  # the last block padded with zeros, which add nothing
+        for r in range(n_rows, blocks):
+            losses[r] = 0.0
         s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = 0.0
-        blocks = n_rows - n_rows % LOSS_LANES
         for r in range(0, blocks, LOSS_LANES):
             s0 += losses[r]
             s1 += losses[r + 1]
@@ -263,21 +265,6 @@ def loss_helpers() -> tuple[Any, Any]:
             s5 += losses[r + 5]
             s6 += losses[r + 6]
             s7 += losses[r + 7]
-        tail = n_rows - blocks  # the last rows go to lanes 0, 1, ... as r mod LOSS_LANES says
-        if tail > 0:
-            s0 += losses[blocks]
-        if tail > 1:
-            s1 += losses[blocks + 1]
-        if tail > 2:
-            s2 += losses[blocks + 2]
-        if tail > 3:
-            s3 += losses[blocks + 3]
-        if tail > 4:
-            s4 += losses[blocks + 4]
-        if tail > 5:
-            s5 += losses[blocks + 5]
-        if tail > 6:
-            s6 += losses[blocks + 6]
         return ((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7))
 
     return row_loss, lane_sum
@@ -316,7 +303,7 @@ def stored_loss_kernel() -> Any:
     def accumulate(predictions, targets, low, high, absolute, total, finite):
         n_rows = predictions.shape[1]
         for tree in prange(predictions.shape[0]):
-            losses = np.empty(n_rows)
+            losses = np.empty(n_rows + LOSS_LANES)
             for r in range(n_rows):
                 losses[r] = _row_loss(predictions[tree, r], targets[r], low, high, absolute)
             chunk = _lane_sum(losses, n_rows)
