@@ -11,7 +11,12 @@ Why CMA-ES (the paper does not say how its nets were trained): the MC and CPB re
 step functions of the state (−1 until the goal; 0 or −1 by the failure region), so the return
 is piecewise constant in the weights and its gradient is zero almost everywhere. CMA-ES
 (Hansen & Ostermeier 2001, the ``cma`` package) needs only the ranking of sampled weight
-vectors, which the mean over many start states gives in fine steps. For nets with more than
+vectors, which the mean over many start states gives in fine steps. Measured on a quick MC
+run's model (``benchmarks/nn_optimisers.py``, ``results/issue-9/nn_optimisers.jsonl``): at
+the same 2,850 samples CMA-ES reached −42.6 where random search from its starting distribution
+reached −45.0; from the CMA-ES solution, steps of 10⁻³ of the weights' scale moved the return
+in every one of 100 random directions, steps of 10⁻⁴ in 82 of them -- a staircase of fine
+steps, whose exact gradient is zero between them. For nets with more than
 ``full_covariance_limit`` weights (the IB's three nets: 10,923) it runs separable CMA-ES
 (Ros & Hansen 2008: a diagonal covariance, linear cost per sample) -- a full covariance of
 10⁴ dimensions would cost 10⁸ numbers and cubic-time eigendecompositions. Initial step
@@ -101,15 +106,8 @@ class NeuralPolicyBaseline:
         equations by: the same start states (drawn from ``search.seed``), T, γ and inputs."""
         import cma
 
-        from gprl.search.loop import SearchRun
-
         self._check_parameters()
-        search._validate()
-        run = SearchRun(search, model, transitions, None)
-        layout = self.layout_for(len(run.variables), run.n_actions, history=run.history)
-        pool = transitions.history_windows(run.history) if run.history else transitions.states
-        rows = np.random.default_rng(0).choice(len(pool), size=min(10_000, len(pool)), replace=False)
-        scaling = InputScaling.fitted(policy_inputs(pool[rows], run.normalization), model.action_low, model.action_high)
+        run, layout, scaling = self.problem(model, transitions, search)
         diagonal = layout.n_parameters > self.full_covariance_limit
         options = {
             "CMA_stds": (self.sigma0 / np.sqrt(layout.fan_in())).tolist(),
@@ -155,6 +153,24 @@ class NeuralPolicyBaseline:
         self.start_states_ = run.start_states
         self.horizon_, self.gamma_, self.per_step_ = run.horizon, run.gamma, run.per_step
         return self
+
+    def problem(self, model: Any, transitions: Any, search: Any) -> tuple[Any, NetworkLayout, InputScaling]:
+        """What :meth:`fit` optimises: the search run whose fitness scores the nets, the nets'
+        layout, and their input scaling (fitted on up to 10,000 of the data's states).
+
+        A weight vector ``w`` of ``layout.n_parameters`` scores
+        ``run.fitness.evaluate_batch(PolicyBatch(layout, w[None], scaling), 1)``; other
+        optimisers can be compared on exactly this problem (``benchmarks/nn_optimisers.py``).
+        """
+        from gprl.search.loop import SearchRun
+
+        search._validate()
+        run = SearchRun(search, model, transitions, None)
+        layout = self.layout_for(len(run.variables), run.n_actions, history=run.history)
+        pool = transitions.history_windows(run.history) if run.history else transitions.states
+        rows = np.random.default_rng(0).choice(len(pool), size=min(10_000, len(pool)), replace=False)
+        scaling = InputScaling.fitted(policy_inputs(pool[rows], run.normalization), model.action_low, model.action_high)
+        return run, layout, scaling
 
     def model_return(self, model: Any, transitions: Any, search: Any) -> float:
         """The trained net's fitness on ``model`` (e.g. one member of an ensemble), scored as
