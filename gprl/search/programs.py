@@ -214,8 +214,9 @@ class TreePrograms:
         """Add each tree's loss over the rows to ``totals``, without storing its outputs.
 
         The loss of a row is ``|clip(y, low, high) - target|`` (``absolute``) or its square,
-        summed in float64 in row order; ``finite[t]`` becomes False where tree ``t``'s output is
-        not finite. One group, all trees (not a subset).
+        summed in float64 in ``LOSS_LANES`` interleaved lanes
+        (:func:`~gprl.search.program_kernels.loss_helpers`); ``finite[t]`` becomes False where
+        tree ``t``'s output is not finite. One group, all trees (not a subset).
 
         Args:
             inputs: ``(n_rows, n_inputs)`` float32; ``targets``: ``(n_rows,)`` float64.
