@@ -10,6 +10,14 @@ All trees are compiled into one population (:func:`~gprl.search.interpreter.comp
 register programs on the CPU, ``tanh`` computed in the kernel: a regression error needs no
 torch-exact values) and run over the rows in chunks that stay in cache; a compiled pass
 accumulates each tree's error in float64.
+
+A local-search copy matters only if its error ends below its original's (GA listing, step
+3(c.vi); ``must_beat``). A row's loss is never negative, float64 addition of non-negative terms
+never decreases a sum, and the mean and square root are monotone, so once the error of the
+rows summed so far reaches the original's, the copy's final error provably does too: it is
+*pruned* (its remaining chunks are not run, its fitness is NaN: not evaluated, as
+:class:`~gprl.search.fitness.ModelReturn` reports a pruned copy). Every other tree's error is
+computed exactly as without pruning.
 """
 
 from __future__ import annotations
@@ -43,6 +51,7 @@ class RegressionStats:
     n_cache_hits: int = 0
     n_duplicates: int = 0
     n_nonfinite: int = 0
+    n_pruned: int = 0  # local-search copies stopped once they provably could not beat their original
     seconds: float = 0.0
 
     def as_dict(self) -> dict[str, float]:
@@ -101,25 +110,39 @@ class RegressionError:
                 pending[key] = [position]
         if pending:
             trees = [individuals[positions[0]][0] for positions in pending.values()]
-            values = -self.errors(trees)
-            bad = ~np.isfinite(values)
+            # the error a copy must end below to matter: its original's (fitness = -error)
+            targets = np.array([-must_beat[positions[0]] if proposals[positions[0]] else math.inf
+                                for positions in pending.values()])
+            errors, pruned = self.errors(trees, must_end_below=targets)
+            values = -errors
+            bad = ~np.isfinite(values) & ~pruned
             values[bad] = self.invalid_fitness
+            values[pruned] = math.nan
             self.stats.n_nonfinite += int(bad.sum())
+            self.stats.n_pruned += int(pruned.sum())
             for (key, positions), value in zip(pending.items(), values):
                 fitness[positions] = value
                 if not (isinstance(key, tuple) and key and key[0] == "proposal"):
                     self.cache.put(key, float(value))
-            self.stats.n_evaluations += len(trees)
+            self.stats.n_evaluations += len(trees) - int(pruned.sum())
         self.stats.n_calls += 1
         self.stats.n_individuals += len(individuals)
         self.stats.seconds += time.perf_counter() - started
         return fitness
 
-    def errors(self, trees: Sequence[Any]) -> np.ndarray:
-        """The metric of each tree on all rows (NaN or inf where a prediction is not finite)."""
+    def errors(self, trees: Sequence[Any], *, must_end_below: np.ndarray | None = None,
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """The metric of each tree on all rows (inf where a prediction is not finite), and which
+        trees were pruned (see the module docstring; their error is then a partial one).
+
+        Args:
+            must_end_below: per tree, the error it must end strictly below to matter (inf: any).
+        """
         population = compile_population(trees, self.primitive_set, kernel_tanh=True)
         total = np.zeros(len(trees))
         finite = np.ones(len(trees), dtype=bool)
+        pruned = np.zeros(len(trees), dtype=bool)
+        bounded = None if must_end_below is None else np.isfinite(must_end_below)
         low, high = self.output_bounds if self.output_bounds is not None else (-np.inf, np.inf)
         from gprl.search.program_kernels import stored_loss_kernel
 
@@ -127,14 +150,22 @@ class RegressionError:
         fused = callable(getattr(population, "add_losses", None))  # compiled programs: no outputs stored
         accumulate = None if fused else stored_loss_kernel()
         inputs = self._inputs.numpy()
-        for start in range(0, len(self._targets), self.chunk_rows):
-            stop = min(start + self.chunk_rows, len(self._targets))
+        n_rows = len(self._targets)
+        for start in range(0, n_rows, self.chunk_rows):
+            stop = min(start + self.chunk_rows, n_rows)
             if fused:
                 population.add_losses(inputs[start:stop], self._targets[start:stop], low=low, high=high,
-                                      absolute=absolute, totals=total, finite=finite)
-                continue
-            predictions = population.evaluate(self._inputs[start:stop]).numpy()
-            accumulate(predictions, self._targets[start:stop], np.float64(low), np.float64(high), absolute, total, finite)
-        mean = total / len(self._targets)
-        errors = np.sqrt(mean) if self.metric == "rmse" else mean
-        return np.where(finite, errors, np.inf)
+                                      absolute=absolute, totals=total, finite=finite, skip=pruned)
+            else:
+                predictions = population.evaluate(self._inputs[start:stop]).numpy()
+                accumulate(predictions, self._targets[start:stop], np.float64(low), np.float64(high), absolute,
+                           total, finite)
+            if bounded is not None and bounded.any() and stop < n_rows:
+                hopeless = bounded & ~pruned & (~finite | (self._error(total, n_rows) >= must_end_below))
+                pruned |= hopeless
+        return np.where(finite, self._error(total, n_rows), np.inf), pruned
+
+    def _error(self, total: np.ndarray, n_rows: int) -> np.ndarray:
+        """The metric from summed row losses (monotone in the sum)."""
+        mean = total / n_rows
+        return np.sqrt(mean) if self.metric == "rmse" else mean

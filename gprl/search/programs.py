@@ -210,7 +210,7 @@ class TreePrograms:
         return self._reads
 
     def add_losses(self, inputs: np.ndarray, targets: np.ndarray, *, low: float, high: float, absolute: bool,
-                   totals: np.ndarray, finite: np.ndarray) -> None:
+                   totals: np.ndarray, finite: np.ndarray, skip: np.ndarray | None = None) -> None:
         """Add each tree's loss over the rows to ``totals``, without storing its outputs.
 
         The loss of a row is ``|clip(y, low, high) - target|`` (``absolute``) or its square,
@@ -221,6 +221,9 @@ class TreePrograms:
         Args:
             inputs: ``(n_rows, n_inputs)`` float32; ``targets``: ``(n_rows,)`` float64.
             totals, finite: ``(n_trees,)`` float64 and bool, updated in place.
+            skip: ``(n_trees,)`` bool or None: trees whose loss is no longer wanted (a pruned
+                local-search copy); their programs are not run where no tree has an external
+                node (``totals`` and ``finite`` of a skipped tree are then left as they were).
         """
         if self.n_groups != 1 or len(self.tree_rows) != len(self.tables.tree_program):
             raise ValueError("add_losses needs the trees of one input group, all of them (not a subset).")
@@ -228,35 +231,46 @@ class TreePrograms:
         loss = (np.ascontiguousarray(targets, dtype=np.float64), np.float64(low), np.float64(high), bool(absolute),
                 totals, finite)
         n_rows = len(rows)
-        self._run(rows, np.zeros(1, dtype=np.int64), np.full(1, n_rows, dtype=np.int64), n_rows, loss=loss)
+        programs = None
+        if skip is not None and skip.any() and self.tables.n_externals == 0:
+            # Without externals every program is a whole tree and writes its tree's sink row.
+            programs = self.programs[~skip[self.tables.program_sink[self.programs]]]
+        self._run(rows, np.zeros(1, dtype=np.int64), np.full(1, n_rows, dtype=np.int64), n_rows, loss=loss,
+                  programs=programs)
 
     def _run(self, rows: np.ndarray, starts: np.ndarray, counts: np.ndarray, width: int,
-             loss: tuple[Any, ...] | None = None) -> torch.Tensor:
+             loss: tuple[Any, ...] | None = None, programs: np.ndarray | None = None) -> torch.Tensor:
         """Run every program on its group's rows; the sink, ``(n_sink_rows, width)``.
 
         A group with fewer than ``width`` rows leaves the rest of its sink rows unset; an
         external's torch function computes on them too (elementwise, its results unread).
         With ``loss`` (``add_losses``' arguments), the trees' rows of the sink stay unset.
+        ``programs``: run only these (a population without externals: one level).
         """
         import numba
 
         from gprl.search.program_kernels import program_kernel
 
         tables = self.tables
+        level_stops = self._level_stops
+        if programs is None:
+            programs = self.programs
+        else:
+            level_stops = np.full(len(level_stops), len(programs), dtype=np.int64)
         sink = torch.empty(tables.n_sink_rows, width, dtype=torch.float32)
         values = torch.empty(tables.n_externals, width, dtype=torch.float32)
-        if width and len(self.programs):
+        if width and len(programs):
             configure_numba_layer()
             numba.set_num_threads(max(1, min(kernel_threads(), numba.config.NUMBA_NUM_THREADS)))
             kernel = program_kernel()
             if loss is None:  # no tree's output is a loss: every sink row is stored
                 loss = (_NO_TARGETS, np.float64(0.0), np.float64(0.0), False, _NO_TOTALS, _NO_FINITE)
             start = 0
-            for level, stop in enumerate(self._level_stops):
+            for level, stop in enumerate(level_stops):
                 if stop > start:
                     kernel(rows, starts, counts, tables.code, tables.constants, tables.program_start,
                            tables.program_stop, tables.program_root, tables.program_sink, self.program_group,
-                           self.programs[start:stop], tables.widest, np.float32(tables.epsilon),
+                           programs[start:stop], tables.widest, np.float32(tables.epsilon),
                            values.numpy(), sink.numpy(), *loss)
                 start = stop
                 for block in self._blocks[level]:

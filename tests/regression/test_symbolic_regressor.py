@@ -60,16 +60,36 @@ def test_dataframe_columns_name_the_variables_where_they_are_valid_names(linear_
     assert unnamed.feature_names_ == ("x0", "x1", "x2")
 
 
+def test_a_copy_that_cannot_beat_its_original_is_pruned_and_the_others_are_exact():
+    """Pruning stops a local-search copy once the rows summed so far prove its error ends at or
+    above its original's; the errors of the other trees are those of an unpruned evaluation."""
+    rng = np.random.default_rng(3)
+    X = rng.normal(size=(5000, 2))
+    y = np.tanh(X[:, 0]) + 0.5 * X[:, 1]
+    primitive_set = default_primitive_set(("x0", "x1"))
+    texts = ["x0", "add(tanh(x0), mul(0.5, x1))", "mul(100.0, x1)", "add(tanh(x0), mul(0.49, x1))"]
+    trees = [tree_from_prefix_string(text, primitive_set) for text in texts]
+    fitness = RegressionError(X, y, primitive_set, chunk_rows=256)
+    exact, none_pruned = fitness.errors(trees)
+    assert not none_pruned.any()
+    # must end below: none, none, the original's error (far worse: pruned), a near-tie (not)
+    bound = np.array([np.inf, np.inf, exact[0], exact[3] * 1.0001])
+    errors, pruned = fitness.errors(trees, must_end_below=bound)
+    assert pruned.tolist() == [False, False, True, False]
+    assert errors[~pruned].tolist() == exact[~pruned].tolist()  # bit for bit
+    assert exact[2] >= bound[2] and errors[2] < exact[2]  # stopped early, on a partial sum
+
+
 def test_errors_follow_the_metric_and_the_output_bounds():
     primitive_set = default_primitive_set(("x0",))
     X = np.array([[0.0], [1.0], [3.0]])
     y = np.array([0.0, 1.0, 1.0])
     tree = tree_from_prefix_string("x0", primitive_set)
-    assert RegressionError(X, y, primitive_set).errors([tree])[0] == pytest.approx(np.sqrt(4 / 3))
-    assert RegressionError(X, y, primitive_set, metric="mae").errors([tree])[0] == pytest.approx(2 / 3)
-    assert RegressionError(X, y, primitive_set, output_bounds=(-1.0, 1.0)).errors([tree])[0] == 0.0
+    assert RegressionError(X, y, primitive_set).errors([tree])[0][0] == pytest.approx(np.sqrt(4 / 3))
+    assert RegressionError(X, y, primitive_set, metric="mae").errors([tree])[0][0] == pytest.approx(2 / 3)
+    assert RegressionError(X, y, primitive_set, output_bounds=(-1.0, 1.0)).errors([tree])[0][0] == 0.0
     broken = tree_from_prefix_string("div(x0, 0.0)", primitive_set)  # protected: finite
-    assert np.isfinite(RegressionError(X, y, primitive_set).errors([broken])[0])
+    assert np.isfinite(RegressionError(X, y, primitive_set).errors([broken])[0][0])
     with pytest.raises(ValueError, match="metric must be one of rmse, mse, mae"):
         RegressionError(X, y, primitive_set, metric="r2")
 
