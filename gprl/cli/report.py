@@ -79,11 +79,15 @@ def write_report(out: Path, slugs: Sequence[str] = ()) -> Path:
     names = sorted(dict.fromkeys([*slugs, *found]), key=lambda slug: (order.get(slug, len(order)), slug))
     directories = [out / slug for slug in names if _settings_file(out / slug) is not None]
     sections = [benchmark_section(directory) for directory in directories]
+    # reports of other experiments below this one (``--out results/paper``, say), linked
+    others = sorted(path.parent.name for path in out.glob("*/REPORT.md"))
     text = "\n".join([
         "# Reproducing Hein, Udluft & Runkler (2018) with gprl", "",
         "Made by `gprl reproduce`; rebuilt from the run directories each time it runs. Penalties are "
         "−return (lower is better); the Industrial Benchmark's are mean costs per step. Real-plant "
         "numbers come from held-out start states (a seed the searches never used).", "",
+        *([f"Other reports here: {', '.join(f'[{name}/REPORT.md]({name}/REPORT.md)' for name in others)}.", ""]
+          if others else []),
         *_method_tables(directories),
         *sections,
         DIFFERENCES,

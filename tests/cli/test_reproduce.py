@@ -45,11 +45,23 @@ def test_reproduce_runs_everything_and_a_killed_run_resumes_to_the_same_results(
     assert "NN policy baseline" not in capsys.readouterr().out  # finished baselines are not trained again
     assert json.loads((directory / "timing.json").read_text())["smoke"] > 0
 
+    # a fresh clone of committed paper-scale results: the shared data and model, the unfinished
+    # run's settings, input digests and checkpoint, but not the run's own copies of data and model
+    for name in ("front.json", "front_real.csv", "history.csv", "zero_action_real.csv", "data.parquet"):
+        (directory / "run-seed1" / name).unlink()
+    shutil.rmtree(directory / "run-seed1" / "model")
+    assert main(arguments) == 0
+    assert (directory / "run-seed1" / "front.json").read_text() == front
+
     assert "## Where this reproduction differs from the paper" in report
     # a later reproduction of another benchmark keeps this one in the report
     from gprl.cli.report import write_report
 
     assert "## gprl/MountainCar-v0" in write_report(out, ["cart-pole"]).read_text()
+    # a report of another experiment below this one is linked from it
+    (out / "paper").mkdir()
+    (out / "paper" / "REPORT.md").write_text("# paper scale")
+    assert "[paper/REPORT.md](paper/REPORT.md)" in write_report(out).read_text()
     # a clone of the committed results has no shared data and model: the report is rebuilt all the same
     shutil.rmtree(directory / "shared")
     (out / "REPORT.md").unlink()
