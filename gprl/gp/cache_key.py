@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from gprl.gp.builtins import BUILTIN_PRIMITIVE_NAMES
+from gprl.gp.individual import tree_identity
 from gprl.gp.primitive import Constant
 from gprl.gp.primitive_set import BOOLEAN_TERMINAL_NAMES
 from gprl.gp.reference import division_epsilon_of
@@ -54,7 +55,7 @@ class SimplifiedKey:
             raise ValueError(f"memo_size must be an int >= 0, got {memo_size!r}.")
         self.primitive_set = primitive_set
         self.memo_size = memo_size
-        self._memo: dict[tuple[tuple, str], str] = {}
+        self._memo: dict[tuple[tuple, tuple[str, ...]], str] = {}
 
     def __repr__(self) -> str:
         return (f"SimplifiedKey({self.primitive_set!r}, memo_size={self.memo_size}) "
@@ -76,15 +77,14 @@ class SimplifiedKey:
         builder: _KeyBuilder | None = None
         parts = []
         for tree in individual:
-            text = str(tree)
-            cache_key = (context, text)
+            cache_key = (context, tree_identity(tree))
             key = self._memo.get(cache_key)
             if key is None:
                 builder = builder or _KeyBuilder(primitive_set, epsilon)
                 try:
                     key = builder.key(tree)
                 except (TypeError, ValueError, KeyError):
-                    key = text  # still a correct key, just not merged with equivalent trees
+                    key = str(tree)  # still a correct key, just not merged with equivalent trees
                 self._memo[cache_key] = key
             parts.append(key)
         return " | ".join(parts)

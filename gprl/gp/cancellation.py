@@ -24,7 +24,7 @@ from gprl.gp.complexity import (
     tree_complexity,
 )
 from gprl.gp.folding import fold_constants
-from gprl.gp.individual import PolicyIndividual, copy_tree
+from gprl.gp.individual import PolicyIndividual, copy_tree, tree_identity
 from gprl.gp.operators import Operator
 from gprl.gp.reference import evaluate_tree_numpy, outputs_match
 from gprl.gp.sympy_bridge import simplify_expression, sympy_to_tree, tree_to_sympy
@@ -118,7 +118,7 @@ class AutoCancellation(Operator):
         self.atol = float(atol)
         self.max_nodes = max_nodes
         self.cache_size = cache_size
-        self._cache: OrderedDict[str, list[Any]] = OrderedDict()
+        self._cache: OrderedDict[tuple[str, ...], list[Any]] = OrderedDict()
         self._sympy_memo: dict[str, sympy.Basic] = {}
 
     def __repr__(self) -> str:
@@ -139,15 +139,15 @@ class AutoCancellation(Operator):
 
     def simplify_tree(self, tree: gp.PrimitiveTree) -> gp.PrimitiveTree:
         """The simplest verified equivalent of ``tree`` (``tree`` itself if none is simpler)."""
-        text = str(tree)
-        cached = self._cache.get(text)
+        identity = tree_identity(tree)
+        cached = self._cache.get(identity)
         if cached is not None:
-            self._cache.move_to_end(text)
+            self._cache.move_to_end(identity)
             return tree if cached is _UNCHANGED else copy_tree(cached)
         best = self._search(tree)
         if len(self._cache) >= self.cache_size:
             self._cache.popitem(last=False)
-        self._cache[text] = _UNCHANGED if best is tree else list(best)
+        self._cache[identity] = _UNCHANGED if best is tree else list(best)
         return best
 
     def _search(self, tree: gp.PrimitiveTree) -> gp.PrimitiveTree:

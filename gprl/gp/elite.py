@@ -26,7 +26,7 @@ from __future__ import annotations
 import itertools
 from collections.abc import Sequence
 
-from gprl.gp.individual import PolicyIndividual, fitness_value
+from gprl.gp.individual import PolicyIndividual, fitness_value, tree_identity
 
 __all__ = ["best_individuals", "best_per_complexity", "LOCAL_SEARCH_CHOICES"]
 
@@ -68,9 +68,9 @@ def best_per_complexity(population: Sequence[PolicyIndividual], complexities: Se
 
 def _distinct_positions(population: Sequence[PolicyIndividual]) -> list[int]:
     """Positions of the first occurrence of every distinct individual (by its trees' text)."""
-    first: dict[tuple[str, ...], int] = {}
+    first: dict[tuple[tuple[str, ...], ...], int] = {}
     for position, individual in enumerate(population):
-        first.setdefault(tuple(str(tree) for tree in individual), position)
+        first.setdefault(tuple([tree_identity(tree) for tree in individual]), position)
     return list(first.values())
 
 

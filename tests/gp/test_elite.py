@@ -50,3 +50,19 @@ def test_best_per_complexity_breaks_level_ties_towards_the_simpler_level():
 def test_best_per_complexity_refuses_mismatched_complexities():
     with pytest.raises(ValueError, match="2 complexities for 1 individuals"):
         best_per_complexity([_individual("x", 0.0)], [1, 1], 1)
+
+
+def test_tree_identity_is_equal_exactly_when_the_prefix_strings_are():
+    from gprl.gp.individual import tree_identity
+    from gprl.gp.init import grow_tree
+    import numpy as np
+
+    rng = np.random.default_rng(5)
+    trees = [grow_tree(PSET, rng, 4) for _ in range(300)]
+    trees += [tree_from_prefix_string(text, PSET)
+              for text in ("mul(x, 0.0)", "mul(x, -0.0)", "add(x, 1.5)", "add(x, 1.5)", "add(1.5, x)", "x")]
+    for first in trees[-6:] + trees[:40]:
+        for second in trees:
+            assert (tree_identity(first) == tree_identity(second)) == (str(first) == str(second))
+    # -0.0 and 0.0 are different trees (x * -0.0 is -0.0 for positive x), as their text says
+    assert tree_identity(trees[-6]) != tree_identity(trees[-5])
