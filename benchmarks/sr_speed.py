@@ -117,6 +117,28 @@ def per_generation(fit: Callable[..., dict[str, Any]], X: np.ndarray, y: np.ndar
     return {"seconds_per_generation": statistics.median(slopes), "all": slopes, **extra}
 
 
+def cpu_model() -> str | None:
+    """The processor's name (timings differ between the machines a benchmark runs on)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return None
+
+
+def gprl_commit() -> str | None:
+    """The commit of the gprl checkout being timed, if it is one."""
+    import subprocess
+
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=Path(__file__).parent, check=True,
+                              capture_output=True, text=True).stdout.strip() or None
+    except (OSError, subprocess.CalledProcessError):
+        return None
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--runs", type=Path, nargs="*", default=[], help="run directories with nn_policy.json")
@@ -136,6 +158,7 @@ def main() -> None:
         record: dict[str, Any] = {"record": "sr_generation", "data": name, "shape": list(X.shape),
                                   "population_size": arguments.population, "threads": THREADS,
                                   "cpu_count": os.cpu_count(), "machine": platform.processor() or platform.machine(),
+                                  "cpu_model": cpu_model(), "gprl_commit": gprl_commit(), "date": time.strftime("%Y-%m-%d"),
                                   "missing": sorted({"pyoperon", "gplearn"} - set(tools))}
         for tool, fit in tools.items():  # one tool at a time: honest timings
             record[tool] = per_generation(fit, X, y, arguments.short, arguments.long, arguments.repeats)
