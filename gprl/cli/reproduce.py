@@ -88,12 +88,22 @@ def _settings(benchmark_id: str, scale: str) -> Any:
 
 
 def prepare_shared(settings: Any, shared: Path, *, progress: bool | None) -> Path:
-    """The one data set and world model of a benchmark's experiments (made once, atomically)."""
+    """The one data set and world model of a benchmark's experiments (made once, atomically).
+
+    A committed model without its data (the Industrial Benchmark's 100,000 transitions are too
+    large to commit) gets the data collected again with the same seed; the runs' stored
+    digests then check that they are the data the model was fitted on.
+    """
     from gprl.cli.run import world_model_options
     from gprl.data import collect_transitions
     from gprl.models import make
 
     if (shared / "model").is_dir() and (shared / "data.parquet").is_file():
+        return shared
+    if (shared / "model").is_dir() and (shared / "config.json").is_file():
+        logger.info("%s: collecting the shared data again (seed %d)", settings.benchmark, settings.seed)
+        data = collect_transitions(settings.benchmark, settings.n_transitions, seed=settings.seed, progress=progress)
+        data.save(shared / "data.parquet")  # atomically
         return shared
     staging = shared.with_name(shared.name + ".partial")
     shutil.rmtree(staging, ignore_errors=True)

@@ -53,6 +53,15 @@ def test_reproduce_runs_everything_and_a_killed_run_resumes_to_the_same_results(
     assert main(arguments) == 0
     assert (directory / "run-seed1" / "front.json").read_text() == front
 
+    # a clone whose shared data were too large to commit: collected again, the same bit for bit
+    data = (directory / "shared" / "data.parquet").read_bytes()
+    (directory / "shared" / "data.parquet").unlink()
+    for name in ("front.json", "front_real.csv", "history.csv", "zero_action_real.csv"):
+        (directory / "run-seed1" / name).unlink()
+    assert main(arguments) == 0
+    assert (directory / "shared" / "data.parquet").read_bytes() == data
+    assert (directory / "run-seed1" / "front.json").read_text() == front
+
     assert "## Where this reproduction differs from the paper" in report
     # a later reproduction of another benchmark keeps this one in the report
     from gprl.cli.report import write_report
