@@ -64,20 +64,23 @@ def reproduce(benchmarks: Sequence[str] = DEFAULT_BENCHMARKS, *, scale: str = "q
         started = time.perf_counter()
         directory = out / benchmark.slug
         settings = _settings(benchmark.id, scale)
-        shared = prepare_shared(settings, directory / "shared", progress=progress)
-        seeds = list(range(n_runs))
-        todo = [seed for seed in seeds if not _finished(directory / f"run-seed{seed}")]
-        logger.info("%s: %d of %d runs to do", benchmark.id, len(todo), n_runs)
-        jobs = [(settings.replace(seed=seed).to_dict(), str(directory / f"run-seed{seed}"), str(shared))
-                for seed in todo]
-        own = [(settings.replace(seed=seed).to_dict(), str(directory / f"own-model-seed{seed}"), None)
-               for seed in seeds if vary_model and not _finished(directory / f"own-model-seed{seed}")]
-        if backend is None:
-            _map(_run_one, jobs + own, workers)
-        else:
-            _map_on_backend(backend, jobs, own, shared)
-        run_baselines(settings, directory / "baselines", shared, progress=progress)
-        _add_seconds(directory / "timing.json", scale, time.perf_counter() - started)
+        try:
+            shared = prepare_shared(settings, directory / "shared", progress=progress)
+            seeds = list(range(n_runs))
+            todo = [seed for seed in seeds if not _finished(directory / f"run-seed{seed}")]
+            logger.info("%s: %d of %d runs to do", benchmark.id, len(todo), n_runs)
+            jobs = [(settings.replace(seed=seed).to_dict(), str(directory / f"run-seed{seed}"), str(shared))
+                    for seed in todo]
+            own = [(settings.replace(seed=seed).to_dict(), str(directory / f"own-model-seed{seed}"), None)
+                   for seed in seeds if vary_model and not _finished(directory / f"own-model-seed{seed}")]
+            if backend is None:
+                _map(_run_one, jobs + own, workers)
+            else:
+                _map_on_backend(backend, jobs, own, shared)
+            run_baselines(settings, directory / "baselines", shared, progress=progress)
+        finally:  # an invocation that failed or was interrupted (Ctrl-C) spent its time on the experiment too
+            if directory.is_dir():
+                _add_seconds(directory / "timing.json", scale, time.perf_counter() - started)
     return write_report(out, [benchmark.slug for benchmark in entries])
 
 

@@ -77,3 +77,18 @@ def test_reproduce_runs_everything_and_a_killed_run_resumes_to_the_same_results(
     assert main(["reproduce", "--report-only", "--out", str(out)]) == 0
     assert "## gprl/MountainCar-v0" in (out / "REPORT.md").read_text()
     assert main(["reproduce", "no-such-benchmark", "--out", str(out)]) == 2
+
+
+def test_the_wall_time_of_a_failed_invocation_is_counted(tmp_path, monkeypatch):
+    import pytest
+
+    from gprl.cli import reproduce as module
+
+    def fail(settings, shared, *, progress):
+        shared.mkdir(parents=True)
+        raise RuntimeError("the machine went away")
+
+    monkeypatch.setattr(module, "prepare_shared", fail)
+    with pytest.raises(RuntimeError, match="went away"):
+        module.reproduce(["mountain-car"], scale="smoke", out=tmp_path)
+    assert json.loads((tmp_path / "mountain-car" / "timing.json").read_text())["smoke"] > 0
