@@ -6,7 +6,8 @@ loses nothing and ``--resume`` continues the search from its last checkpoint::
     config.json        the ExperimentSettings (gprl.settings)
     data.parquet       the batch transitions
     model/             the world model (weights-only torch file + JSON)
-    checkpoint.json    the search state (every few generations)
+    checkpoint.json    the search state (every few generations); small enough to commit
+    checkpoint.cache.json  its fitness cache (optional on resume: gprl.search.checkpoint)
     history.csv        one row per generation
     front_history.csv  best fitness per complexity per generation
     front.json         the Pareto front (gprl-front/1, docs/front-format.md)

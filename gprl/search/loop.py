@@ -15,6 +15,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+import warnings
 from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -33,9 +34,12 @@ from gprl.gp.individual import PolicyIndividual, fitness_value, tree_from_prefix
 from gprl.gp.operators import NewRandom
 from gprl.search.checkpoint import (
     CHECKPOINT_FORMAT,
+    cache_file_of,
+    cache_file_state,
     check_checkpoint,
     checksum,
     generator_state,
+    read_cache_entries,
     restore_generator,
     search_parameters,
 )
@@ -366,11 +370,21 @@ class SearchRun:
     def _checkpoint_due(self) -> bool:
         return self.search.checkpoint_path is not None and self.generation % self.search.checkpoint_every == 0
 
+    def checkpoint_parameters(self) -> dict[str, Any]:
+        """The settings a checkpoint records and a resume must match (as JSON values)."""
+        return search_parameters(self.search.get_params())
+
     def save_checkpoint(self, seconds_elapsed: float) -> None:
         """Write everything a resumed run needs to continue as if never stopped, with the
         parameters it was made with and a checksum (checked by :meth:`restore`)."""
+        parameters = self.checkpoint_parameters()
+        cache = self.fitness.cache.state_dict()
+        # The cache first: a run killed between the two writes leaves a cache of a newer
+        # generation than its checkpoint, which the resume recognises and does without.
+        write_json_atomically(cache_file_of(self.search.checkpoint_path),
+                              cache_file_state(cache["entries"], generation=self.generation, parameters=parameters))
         state = {
-            "search_parameters": search_parameters(self.search.get_params()),
+            "search_parameters": parameters,
             "format": CHECKPOINT_FORMAT,
             "generation": self.generation,
             "rng": generator_state(self.rng),
@@ -379,7 +393,7 @@ class SearchRun:
                 for individual in self.population
             ],
             "hall_of_fame": self.hall_of_fame.state(),
-            "fitness_cache": self.fitness.cache.state_dict(),
+            "fitness_cache": {**cache, "entries": []},  # in the file beside it (see gprl.search.checkpoint)
             "fitness_stats": self.fitness.stats.as_dict(),
             "records": [record_state(record) for record in self.records],
             "best_so_far": self.best_so_far,
@@ -397,7 +411,7 @@ class SearchRun:
                 parameters, or caches a fitness the task cannot give.
         """
         path = str(self.search.checkpoint_path)
-        check_checkpoint(state, self.search.get_params(), path,
+        check_checkpoint(state, self.checkpoint_parameters(), path,
                          max_fitness=getattr(self.fitness, "max_fitness", lambda: None)())
         population = state.get("population")
         if not isinstance(population, list) or len(population) != self.search.population_size:
@@ -420,6 +434,8 @@ class SearchRun:
             self.population.append(individual)
         self.hall_of_fame = ParetoHallOfFame.from_state(state["hall_of_fame"], self.primitive_set)
         self.fitness.cache.load_state_dict(state["fitness_cache"])
+        if not state["fitness_cache"]["entries"]:  # checkpoints before the cache file held it inline
+            self._restore_cache_file(state)
         for name, value in state["fitness_stats"].items():
             if hasattr(self.fitness.stats, name) and not isinstance(getattr(type(self.fitness.stats), name, None), property):
                 setattr(self.fitness.stats, name, type(getattr(self.fitness.stats, name))(value))
@@ -428,6 +444,15 @@ class SearchRun:
         self.stagnant = int(state["stagnant"])
         self.seconds_elapsed = float(state["seconds_elapsed"])
         self._counted = (self.fitness.stats.n_evaluations, self.fitness.stats.n_cache_hits)
+
+    def _restore_cache_file(self, state: Mapping[str, Any]) -> None:
+        entries, problem = read_cache_entries(
+            self.search.checkpoint_path, generation=self.generation, parameters=state["search_parameters"],
+            max_fitness=getattr(self.fitness, "max_fitness", lambda: None)())
+        if problem is not None:
+            warnings.warn(f"the fitness cache {problem}; the run resumes without it, rolling out again the "
+                          "policies it held as they come back (same returns up to float rounding).", stacklevel=4)
+        self.fitness.cache.load_state_dict({**state["fitness_cache"], "entries": entries})
 
     # ------------------------------------------------------------------ results
     def histories(self) -> tuple[pd.DataFrame, pd.DataFrame]:

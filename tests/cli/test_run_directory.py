@@ -75,8 +75,9 @@ def _edit_checkpoint(run: Path, change, *, reseal: bool) -> None:
 
 
 @pytest.mark.parametrize("change, reseal, message", [
-    (lambda s: s["fitness_cache"]["entries"][0].__setitem__(1, 5.0), False, "was modified or damaged"),
-    (lambda s: s["fitness_cache"]["entries"][0].__setitem__(1, 5.0), True, "caches a fitness of 5.0, impossible"),
+    # a checkpoint written before the cache had a file of its own holds it inline
+    (lambda s: s["fitness_cache"]["entries"].append(["x", 5.0]), False, "was modified or damaged"),
+    (lambda s: s["fitness_cache"]["entries"].append(["x", 5.0]), True, "caches a fitness of 5.0, impossible"),
     (lambda s: s["search_parameters"].__setitem__("population_size", 999), True,
      "is of a search with population_size=999, not 20"),
     (lambda s: s.__setitem__("format", "gprl-checkpoint/2"), True,
@@ -87,6 +88,17 @@ def test_an_edited_or_foreign_checkpoint_is_refused(finished, tmp_path, capsys, 
     _edit_checkpoint(run, change, reseal=reseal)
     assert main([*RUN, "--out", str(run), "--resume", "--n-generations", "3"]) == 2
     assert message in error_of(capsys)
+
+
+def test_a_poisoned_cache_file_is_left_out_and_the_run_resumes(finished, tmp_path, capsys) -> None:
+    run = copy_of(finished, tmp_path)
+    path = run / "checkpoint.cache.json"
+    state = json.loads(path.read_text())
+    state["entries"].append(["x", 5.0])
+    state["checksum"] = checksum(state)
+    path.write_text(json.dumps(state))
+    assert main([*RUN, "--out", str(run), "--resume", "--n-generations", "3"]) == 0, error_of(capsys)
+    assert "was not used: it caches a fitness of 5.0, impossible on this task" in error_of(capsys)
 
 
 def test_a_run_killed_before_its_first_checkpoint_resumes_without_collecting_again(finished, tmp_path) -> None:

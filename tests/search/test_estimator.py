@@ -70,6 +70,52 @@ def test_killed_and_resumed_run_ends_with_the_uninterrupted_front(mountain_car, 
     assert resumed.history_["generation"].tolist() == list(range(7))
 
 
+def _stopped_at_generation_3(model, data, checkpoint) -> None:
+    GPRL(n_generations=6, seed=11, checkpoint_path=checkpoint, checkpoint_every=3,
+         callbacks=[lambda record: record.generation == 3], **SMALL).fit(model, data)
+
+
+def test_the_cache_lives_beside_the_checkpoint_and_a_resume_without_it_ends_the_same(mountain_car, tmp_path):
+    model, data = mountain_car
+    uninterrupted = GPRL(n_generations=6, seed=11, **SMALL).fit(model, data)
+    checkpoint = tmp_path / "checkpoint.json"
+    _stopped_at_generation_3(model, data, checkpoint)
+    cache = json.loads((tmp_path / "checkpoint.cache.json").read_text())
+    assert json.loads(checkpoint.read_text())["fitness_cache"]["entries"] == []
+    assert cache["generation"] == 3 and len(cache["entries"]) > SMALL["population_size"]
+
+    (tmp_path / "checkpoint.cache.json").unlink()  # a fresh clone: the checkpoint was committed, its cache not
+    resumed = GPRL(n_generations=6, seed=11, checkpoint_path=checkpoint, **SMALL).fit(model, data, resume=True)
+    assert front_rows(resumed) == front_rows(uninterrupted)
+    assert resumed.history_["best_fitness"].tolist() == uninterrupted.history_["best_fitness"].tolist()
+    # the policies the cache held were rolled out again
+    assert resumed.fitness_stats_.n_evaluations > uninterrupted.fitness_stats_.n_evaluations
+
+
+@pytest.mark.parametrize("spoil, reason", [
+    (lambda state: state.__setitem__("generation", 6), "is of generation 6, not the checkpoint's 3"),
+    (lambda state: state["entries"][0].__setitem__(1, -1.0), "was modified or damaged"),
+    (lambda state: state.__setitem__("search_parameters_sha256", "0" * 64), "of a search with other parameters"),
+])
+def test_a_cache_file_that_does_not_belong_to_the_checkpoint_is_left_out_with_a_warning(
+        mountain_car, tmp_path, spoil, reason):
+    model, data = mountain_car
+    checkpoint = tmp_path / "checkpoint.json"
+    _stopped_at_generation_3(model, data, checkpoint)
+    kept = GPRL(n_generations=6, seed=11, checkpoint_path=checkpoint, **SMALL).fit(model, data, resume=True)
+    _stopped_at_generation_3(model, data, checkpoint)
+    cache_file = tmp_path / "checkpoint.cache.json"
+    state = json.loads(cache_file.read_text())
+    spoil(state)
+    if reason != "was modified or damaged":
+        state["checksum"] = checksum(state)
+    cache_file.write_text(json.dumps(state))
+    with pytest.warns(UserWarning, match=re.escape(reason)):
+        resumed = GPRL(n_generations=6, seed=11, checkpoint_path=checkpoint, **SMALL).fit(model, data, resume=True)
+    assert front_rows(resumed) == front_rows(kept)
+    assert resumed.fitness_stats_.n_cache_hits < kept.fitness_stats_.n_cache_hits
+
+
 def test_resume_without_checkpoint_names_the_missing_file(mountain_car, tmp_path):
     model, data = mountain_car
     with pytest.raises(FileNotFoundError, match="no checkpoint at"):
