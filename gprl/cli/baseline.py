@@ -157,13 +157,19 @@ def run_sr_baseline(directory: str | Path, *, population_size: int | None = None
                                            seed=seed)
     inputs = policy_inputs(observations, run.normalization)
     fronts, tables = [], []
+    checkpoints, search_seconds = directory / "sr_checkpoints", 0.0
     for index, name in enumerate(model.action_names):
+        # Table 2's SR populations outlast a working session: each action's search checkpoints
+        # and a rerun continues it (the checkpoint holds a digest of D̂, which is deterministic).
+        checkpoints.mkdir(exist_ok=True)
         regressor = SymbolicRegressor(population_size=population_size, n_generations=n_generations, seed=seed + index,
                                       output_bounds=(float(model.action_low[index]), float(model.action_high[index])),
+                                      checkpoint_path=str(checkpoints / f"{name}.json"), resume=True,
                                       progress=progress).fit(pd.DataFrame(inputs, columns=run.variables), actions[:, index])
         fronts.append([(float(level), float(error), regressor.trees_[level])
                        for level, error in zip(regressor.pareto_front_["complexity"], regressor.pareto_front_["error"])])
         tables.append(regressor.pareto_front_.assign(action=name))
+        search_seconds += float(regressor.history_["seconds"].sum())  # its generations in every invocation
     combined = combine_fronts(fronts)
     individuals = [[tree_from_prefix_string(text, run.primitive_set) for text in trees] for _, _, trees in combined]
     model_returns = run.fitness(individuals)
@@ -180,7 +186,7 @@ def run_sr_baseline(directory: str | Path, *, population_size: int | None = None
     scores.to_csv(directory / "sr_front_real.csv", index=False)
     record = {
         "baseline": "sr", "population_size": population_size, "n_generations": n_generations,
-        "n_samples": n_samples, "seconds": time.perf_counter() - started,
+        "n_samples": n_samples, "seconds": time.perf_counter() - started, "search_seconds": search_seconds,
         "front": [{"complexity": level, "regression_error": error, "model_return": float(value)}
                   for (level, error, _), value in zip(combined, model_returns)],
         "best_real": {protocol: float(group["real_return"].max()) for protocol, group in scores.groupby("start_states")},

@@ -17,7 +17,9 @@ reach the R² the check asks of every regressor.
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -30,6 +32,7 @@ from gprl.expressions.names import is_valid_variable_name
 from gprl.front import FrontEntry
 from gprl.policy import Policy
 from gprl.regression.fitness import RegressionError
+from gprl.search.checkpoint import read_checkpoint, search_parameters
 from gprl.search.estimator import GPRL
 from gprl.search.front_building import printed_front
 from gprl.search.loop import SearchRun
@@ -41,7 +44,8 @@ ENGINE_PARAMETERS = (
     "population_size", "n_generations", "max_seconds", "stagnation_generations", "crossover_rate",
     "reproduction_rate", "cancellation_rate", "mutation_rate", "new_random_rate", "tournament_size",
     "local_search", "n_mutation_copies", "min_depth", "max_depth", "max_nodes", "max_complexity",
-    "complexity_weights", "primitives", "constant_probability", "seed", "progress", "verbose",
+    "complexity_weights", "primitives", "constant_probability", "checkpoint_path", "checkpoint_every", "seed",
+    "progress", "verbose",
 )
 
 
@@ -53,6 +57,11 @@ class SymbolicRegressor(RegressorMixin, BaseEstimator):
         output_bounds: clip every prediction to ``(low, high)`` before the error (imitating
             a policy whose actions are clipped), or None.
         chunk_rows: rows per interpreter call while scoring (bounds memory).
+        checkpoint_path, checkpoint_every: write the search state to this JSON file every so
+            many generations (and its fitness cache beside it, as :class:`~gprl.GPRL` does).
+        resume: with ``checkpoint_path`` holding a checkpoint, ``fit`` continues that search
+            (refused if it was of other settings or other ``X``, ``y``) instead of starting
+            afresh; Table 2's SR populations take longer than a working session.
         population_size, n_generations, ...: the GP engine's settings, as :class:`~gprl.GPRL`
             documents them (Table 2 of the paper: MC 1,000 / 1,000; CPB and IB 10,000 / 1,000).
         n_mutation_copies: copies per terminal mutation; 10 here [RECON], where GPRL's
@@ -98,6 +107,9 @@ class SymbolicRegressor(RegressorMixin, BaseEstimator):
         complexity_weights: Mapping[str, float] | None = None,
         primitives: Any = "default",
         constant_probability: float | None = None,
+        checkpoint_path: str | None = None,
+        checkpoint_every: int = 10,
+        resume: bool = False,
         seed: int | None = 0,
         progress: bool | None = False,
         verbose: bool = False,
@@ -124,6 +136,9 @@ class SymbolicRegressor(RegressorMixin, BaseEstimator):
         self.complexity_weights = complexity_weights
         self.primitives = primitives
         self.constant_probability = constant_probability
+        self.checkpoint_path = checkpoint_path
+        self.checkpoint_every = checkpoint_every
+        self.resume = resume
         self.seed = seed
         self.progress = progress
         self.verbose = verbose
@@ -145,7 +160,12 @@ class SymbolicRegressor(RegressorMixin, BaseEstimator):
         engine._validate()
         run = RegressionRun(engine, X, y, self.feature_names_, metric=self.metric,
                             output_bounds=self.output_bounds, chunk_rows=self.chunk_rows)
-        run.initialise()
+        if self.resume and self.checkpoint_path is not None and Path(self.checkpoint_path).is_file():
+            run.restore(read_checkpoint(self.checkpoint_path))
+        else:
+            run.initialise()
+            if self.checkpoint_path is not None:
+                run.save_checkpoint(run.seconds_elapsed)
         run.evolve()
         low, high = self.output_bounds if self.output_bounds is not None else (-np.inf, np.inf)
         entries = printed_front(
@@ -209,9 +229,24 @@ class RegressionRun(SearchRun):
         self.inputs = inputs
         self.fitness = RegressionError(inputs, targets, self.primitive_set, metric=metric,
                                        output_bounds=output_bounds, chunk_rows=chunk_rows)
+        self._regression = {"metric": metric, "output_bounds": output_bounds, "chunk_rows": chunk_rows,
+                            "variables": names, "data_sha256": _data_digest(inputs, targets)}
         self._set_up_search()
+
+    def checkpoint_parameters(self) -> dict[str, Any]:
+        """The engine's settings and the regression's: metric, bounds, chunking and a digest of the data."""
+        return search_parameters({**self.search.get_params(), "regression": self._regression})
 
     def _check_inputs(self) -> np.ndarray:
         """Rows that auto-cancellation must keep every prediction unchanged on."""
         rows = np.random.default_rng(0).choice(len(self.inputs), size=min(1000, len(self.inputs)), replace=False)
         return self.inputs[rows]
+
+
+def _data_digest(inputs: np.ndarray, targets: np.ndarray) -> str:
+    """SHA-256 of the training data as the fitness sees it, so a checkpoint resumes only on the same data."""
+    digest = hashlib.sha256()
+    for array in (np.ascontiguousarray(inputs, dtype=np.float64), np.ascontiguousarray(targets, dtype=np.float64)):
+        digest.update(str(array.shape).encode())
+        digest.update(array.tobytes())
+    return digest.hexdigest()

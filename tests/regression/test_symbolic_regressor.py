@@ -99,3 +99,26 @@ def test_it_is_a_scikit_learn_estimator():
     assert clone(estimator).get_params() == estimator.get_params()
     assert estimator.set_params(metric="mae").metric == "mae"
     check_estimator(estimator.set_params(metric="rmse"))
+
+
+def test_a_stopped_fit_resumes_from_its_checkpoint_to_the_uninterrupted_front(linear_law, tmp_path):
+    X, y = linear_law
+    uninterrupted = gprl.SymbolicRegressor(**SMALL).fit(X, y)
+    checkpoint = str(tmp_path / "sr.json")
+    stopped = {**SMALL, "n_generations": 3, "checkpoint_path": checkpoint, "checkpoint_every": 2}
+    gprl.SymbolicRegressor(**stopped).fit(X, y)
+    resumed = gprl.SymbolicRegressor(**{**stopped, "n_generations": 8, "resume": True}).fit(X, y)
+    pd.testing.assert_frame_equal(resumed.pareto_front_, uninterrupted.pareto_front_)
+    assert resumed.history_["generation"].tolist() == list(range(9))
+    # without resume=True the checkpoint is written over by a fresh search
+    assert len(gprl.SymbolicRegressor(**stopped).fit(X, y).history_) == 4
+
+
+def test_a_checkpoint_resumes_only_on_the_data_and_settings_it_was_written_with(linear_law, tmp_path):
+    X, y = linear_law
+    settings = {**SMALL, "n_generations": 2, "checkpoint_path": str(tmp_path / "sr.json"), "resume": True}
+    gprl.SymbolicRegressor(**settings).fit(X, y)
+    with pytest.raises(ValueError, match=r"is of a search with regression\.data_sha256="):
+        gprl.SymbolicRegressor(**settings).fit(X, y + 1.0)
+    with pytest.raises(ValueError, match=r"is of a search with regression\.metric=rmse, not mae"):
+        gprl.SymbolicRegressor(**settings, metric="mae").fit(X, y)
