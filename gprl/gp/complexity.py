@@ -78,6 +78,10 @@ class ComplexityWeights(Mapping[str, float]):
             table[str(key)] = _checked_weight(key, value)
         self._weights = table
         self.default = None if default is None else _checked_weight("default", default)
+        # Weight by (node name, arity): a search weighs about 600,000 nodes a generation, and
+        # a name with its arity fixes the weight key (variables may not be called "z", the
+        # constants' name, nor any other key of the table).
+        self._node_weights: dict[tuple[str, int], float] = {}
 
     @classmethod
     def node_count(cls) -> ComplexityWeights:
@@ -195,7 +199,14 @@ def tree_complexity(tree: gp.PrimitiveTree,
                     weights: Mapping[str, float] | None = None) -> float:
     """Sum of the node weights of one tree (paper's table by default)."""
     table = as_complexity_weights(weights)
-    return sum(table.weight(node) for node in tree)
+    known = table._node_weights
+    total: float = 0
+    for node in tree:
+        weight = known.get((node.name, node.arity))
+        if weight is None:
+            weight = known[node.name, node.arity] = table.weight(node)
+        total += weight
+    return total
 
 
 def individual_complexity(individual: Iterable[gp.PrimitiveTree],

@@ -77,9 +77,7 @@ class PolicyIndividual(list):
 
 def copy_tree(tree: gp.PrimitiveTree) -> gp.PrimitiveTree:
     """Copy a tree; constant nodes are new objects, other (immutable, shared) nodes are reused."""
-    return gp.PrimitiveTree(
-        Constant(node.value) if isinstance(node, Constant) else node for node in tree
-    )
+    return gp.PrimitiveTree([Constant(node.value) if type(node) is Constant else node for node in tree])
 
 
 def tree_identity(tree: Sequence[Any]) -> tuple[str, ...]:
