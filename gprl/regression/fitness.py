@@ -34,6 +34,7 @@ import torch
 from gprl.gp.cache_key import SimplifiedKey
 from gprl.search.cache import FitnessCache
 from gprl.search.interpreter import compile_population
+from gprl.search.program_compiler import ShapeMemo
 
 __all__ = ["METRICS", "RegressionError", "RegressionStats"]
 
@@ -86,6 +87,7 @@ class RegressionError:
         self.cache = FitnessCache()
         self.cache_key = SimplifiedKey(primitive_set)
         self.stats = RegressionStats()
+        self._shapes = ShapeMemo()  # local-search copies have the shapes of earlier generations' best
 
     def __call__(self, individuals: Sequence[Any], *, must_beat: Sequence[float] | None = None) -> np.ndarray:
         """Fitness of each individual (a list holding one tree).
@@ -138,7 +140,7 @@ class RegressionError:
         Args:
             must_end_below: per tree, the error it must end strictly below to matter (inf: any).
         """
-        population = compile_population(trees, self.primitive_set, kernel_tanh=True)
+        population = compile_population(trees, self.primitive_set, kernel_tanh=True, shapes=self._shapes)
         total = np.zeros(len(trees))
         finite = np.ones(len(trees), dtype=bool)
         pruned = np.zeros(len(trees), dtype=bool)

@@ -34,7 +34,7 @@ import numpy as np
 import torch
 
 from gprl.search import programs
-from gprl.search.program_compiler import compile_programs
+from gprl.search.program_compiler import ShapeMemo, compile_programs
 from gprl.search.programs import TreePrograms
 
 BOOL_TERMINALS = {"true": 1.0, "false": 0.0}
@@ -335,6 +335,7 @@ def compile_population(
     device: torch.device | str | None = None,
     backend: str = "auto",
     kernel_tanh: bool = False,
+    shapes: ShapeMemo | None = None,
 ) -> CompiledPopulation | TreePrograms:
     """Compile ``trees`` into one :class:`CompiledPopulation`, or :class:`~gprl.search.programs.TreePrograms`.
 
@@ -354,6 +355,8 @@ def compile_population(
         kernel_tanh: with the programs, compute ``tanh`` in the kernel (the C library's
             ``tanhf``, within an ulp of torch's but not bit for bit) instead of as a batched
             torch call: for fitness functions that need no torch-exact values (regression).
+        shapes: with the programs, a :class:`~gprl.search.program_compiler.ShapeMemo` that
+            keeps the trees' shapes for the next call (a search's next generation).
 
     Raises:
         ValueError: a tree uses a name the primitive set does not define.
@@ -370,7 +373,8 @@ def compile_population(
             )
     n_groups = int(groups.max()) + 1 if len(groups) else 1
     if _programs_backend(backend, dtype, device):
-        return compile_programs(trees, groups, primitive_set, n_groups=n_groups, kernel_tanh=kernel_tanh)
+        return compile_programs(trees, groups, primitive_set, n_groups=n_groups, kernel_tanh=kernel_tanh,
+                                shapes=shapes)
     builder = _TableBuilder(primitive_set)
     roots = [builder.add_tree(tree, int(group)) for tree, group in zip(trees, groups.tolist())]
     layout = _layout(builder, np.asarray(roots, dtype=np.int64), groups, primitive_set, n_groups)

@@ -54,17 +54,46 @@ def exact_operations(primitives: Mapping[str, Any], *, kernel_tanh: bool = False
     return codes, epsilon
 
 
+class ShapeMemo:
+    """The shapes that earlier :func:`compile_programs` calls worked out, for a search to reuse.
+
+    A search compiles the trees it has not scored yet every generation. Most of them are
+    local-search copies of the best individuals, whose shapes were worked out when those were
+    first scored, generations before. A memo serves one primitive set at a time: a change
+    of its variables or primitives (or of ``kernel_tanh``) starts it afresh, and so does
+    growing past ``max_shapes``. A copy sent to another process starts empty.
+    """
+
+    def __init__(self, max_shapes: int = 20_000) -> None:
+        self.max_shapes = max_shapes
+        self._key: tuple | None = None
+        self._compiler: _ShapeCompiler | None = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {"max_shapes": self.max_shapes, "_key": None, "_compiler": None}
+
+    def compiler(self, primitive_set: Any, codes: Mapping[str, int]) -> _ShapeCompiler:
+        """The compiler holding this primitive set's shapes (a new one if the set changed)."""
+        # ids are of objects the compiler holds on to, so they cannot be reused by new ones
+        key = (id(primitive_set), tuple(primitive_set.variable_names), tuple(sorted(codes.items())),
+               tuple((name, id(getattr(primitive, "torch", None))) for name, primitive in primitive_set.primitives.items()))
+        if self._compiler is None or key != self._key or len(self._compiler._shapes) > self.max_shapes:
+            self._key, self._compiler = key, _ShapeCompiler(primitive_set, codes)
+        return self._compiler
+
+
 def compile_programs(trees: Sequence[Sequence[Any]], groups: np.ndarray, primitive_set: Any, *,
-                     n_groups: int, kernel_tanh: bool = False) -> TreePrograms:
+                     n_groups: int, kernel_tanh: bool = False, shapes: ShapeMemo | None = None) -> TreePrograms:
     """Register programs for ``trees``; tree ``t`` reads input slab ``groups[t]``.
 
     Each tree is split into programs at its external nodes (see the module docstring). The
     programs of a tree depend only on its *shape*, its node names in prefix order, except for
     the constants' values; local-search copies share their original's shape, so a shape is
     worked out once (:class:`_Shape`) and its trees are laid out together with numpy.
+    ``shapes`` keeps the shapes for later calls (a search's next generations).
     """
     codes, epsilon = exact_operations(primitive_set.primitives, kernel_tanh=kernel_tanh)
-    compiler = _ShapeCompiler(primitive_set, codes)
+    compiler = _ShapeCompiler(primitive_set, codes) if shapes is None else shapes.compiler(primitive_set, codes)
     by_shape: dict[tuple[str, ...], list[int]] = {}
     for index, tree in enumerate(trees):
         by_shape.setdefault(tuple([node.name for node in tree]), []).append(index)

@@ -36,6 +36,7 @@ import torch
 from gprl.search import step_kernels
 from gprl.search.inputs import InputColumns
 from gprl.search.interpreter import CompiledPopulation, compile_population
+from gprl.search.program_compiler import ShapeMemo
 from gprl.search.segment_rollout import run_segments, supports_segments
 from gprl.threads import rollout_threads
 
@@ -86,6 +87,7 @@ class PopulationRollout:
         self.stats = stats
         self.max_reward = max_reward
         self.n_actions = len(model.action_names)
+        self._shapes = ShapeMemo()  # local-search copies have the shapes of earlier generations' best
         self._action_low = torch.as_tensor(model.action_low, dtype=dtype, device=device)
         self._action_high = torch.as_tensor(model.action_high, dtype=dtype, device=device)
         # One pass per side of the model call instead of torch's ~20 (CPU, float32, compact only).
@@ -192,6 +194,7 @@ class PopulationRollout:
             input_index=np.repeat(np.arange(len(policies)), self.n_actions),
             dtype=self.dtype,
             device=self.device,
+            shapes=self._shapes,
         )
         self.stats.seconds_compile += time.perf_counter() - started
         return population

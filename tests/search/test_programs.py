@@ -12,6 +12,7 @@ from gprl.gp.primitive_set import default_primitive_set
 from gprl.search import programs
 from gprl.search.program_kernels import stored_loss_kernel
 from gprl.search.interpreter import compile_population
+from gprl.search.program_compiler import ShapeMemo
 from tests.search.test_interpreter import VARIABLES, random_inputs, random_tree
 
 pytestmark = pytest.mark.skipif(not programs.available(), reason="the program kernel needs numba")
@@ -86,6 +87,37 @@ def test_a_replaced_builtin_runs_its_own_torch_form_not_the_builtin():
                                           lambda a, b: a + 2 * b, lambda a, b: a + 2 * b, complexity=1))
     tree = gp.PrimitiveTree.from_string("add(x, 1.5)", primitive_set.pset)
     assert compile_population([tree], primitive_set).evaluate(torch.tensor([[1.0]])).tolist() == [[4.0]]
+
+
+def test_shapes_kept_from_earlier_calls_give_the_programs_a_fresh_compile_gives():
+    primitive_set = _primitive_set_with_user_nodes()
+    rng = np.random.default_rng(3)
+    pool = [random_tree(primitive_set, rng, max_depth=5) for _ in range(300)]
+    memo = ShapeMemo()
+    for generation in range(4):  # overlapping shapes in new orders, external nodes first seen late
+        trees = [pool[i] for i in rng.choice(len(pool), size=150)]
+        groups = np.arange(len(trees)) // 2
+        inputs = _inputs(rng, int(groups.max()) + 1, 24)
+        kept = compile_population(trees, primitive_set, input_index=groups, shapes=memo)
+        fresh = compile_population(trees, primitive_set, input_index=groups)
+        assert _same(kept.evaluate(inputs), fresh.evaluate(inputs))
+    assert memo.compiler(primitive_set, kept_codes(primitive_set))._shapes  # shapes were kept
+    # another set with the same names (here a replaced add) never gets the first set's shapes
+    replaced = default_primitive_set(("x",), exclude=["add"])
+    replaced.add_primitive(Primitive("add", (float, float), float, lambda a, b: a + 2 * b,
+                                     lambda a, b: a + 2 * b, lambda a, b: a + 2 * b, complexity=1))
+    plain = default_primitive_set(("x",))
+    tree = "add(x, 1.5)"
+    for primitive_set_, expected in ((plain, 2.5), (replaced, 4.0), (plain, 2.5)):
+        compiled = compile_population([gp.PrimitiveTree.from_string(tree, primitive_set_.pset)], primitive_set_,
+                                      shapes=memo)
+        assert compiled.evaluate(torch.tensor([[1.0]])).tolist() == [[expected]]
+
+
+def kept_codes(primitive_set) -> dict[str, int]:
+    from gprl.search.program_compiler import exact_operations
+
+    return exact_operations(primitive_set.primitives)[0]
 
 
 def test_the_programs_backend_refuses_what_it_cannot_run_exactly():
