@@ -73,11 +73,13 @@ def reproduce(benchmarks: Sequence[str] = DEFAULT_BENCHMARKS, *, scale: str = "q
                     for seed in todo]
             own = [(settings.replace(seed=seed).to_dict(), str(directory / f"own-model-seed{seed}"), None)
                    for seed in seeds if vary_model and not _finished(directory / f"own-model-seed{seed}")]
+            baselines = None if (directory / "baselines" / "sr_summary.json").is_file() else \
+                (_baselines_one, (settings.to_dict(), str(directory / "baselines"), str(shared)))
             if backend is None:
-                _map(_run_one, jobs + own, workers)
+                _map(schedule([(_run_one, job) for job in jobs + own], baselines, workers), workers)
             else:
                 _map_on_backend(backend, jobs, own, shared)
-            run_baselines(settings, directory / "baselines", shared, progress=progress)
+            run_baselines(settings, directory / "baselines", shared, progress=progress)  # a no-op once done
         finally:  # an invocation that failed or was interrupted (Ctrl-C) spent its time on the experiment too
             if directory.is_dir():
                 _add_seconds(directory / "timing.json", scale, time.perf_counter() - started)
@@ -138,6 +140,32 @@ def run_baselines(settings: Any, directory: Path, shared: Path, *, progress: boo
         print(run_sr_baseline(directory, progress=progress).summary())
 
 
+def _baselines_one(job: tuple[dict[str, Any], str, str]) -> str:
+    """:func:`run_baselines` in a worker process (the settings as a dict)."""
+    from gprl.settings import ExperimentSettings
+
+    values, directory, shared = job
+    run_baselines(ExperimentSettings.from_dict(values), Path(directory), Path(shared), progress=False)
+    return directory
+
+
+def schedule(runs: list[tuple[Any, Any]], baselines: tuple[Any, Any] | None,
+             workers: int) -> list[tuple[Any, Any]]:
+    """The order in which ``workers`` processes take the GPRL runs and the baselines (NN, then
+    SR; None once they are done).
+
+    With one worker the baselines come last, as before. With more they come second, so that
+    they run beside the first runs: they take about as long as a run (Table 2's SR population
+    of 10,000 on CPB and the IB longer), and queued last they would run alone while the
+    other workers sit idle once the runs are done.
+    """
+    if baselines is None:
+        return list(runs)
+    if workers == 1 or not runs:
+        return [*runs, baselines]
+    return [runs[0], baselines, *runs[1:]]
+
+
 def _finished(directory: Path) -> bool:
     return (directory / "front_real.csv").is_file() and (directory / "history.csv").is_file()
 
@@ -156,21 +184,24 @@ def _run_one(job: tuple[dict[str, Any], str, str | None]) -> str:
     return directory
 
 
-def _map(function: Any, jobs: list[Any], workers: int) -> None:
-    """``function`` over ``jobs``: in this process for one worker, else in spawned processes with
-    their share of the cores each."""
-    if not jobs:
+def _map(tasks: list[tuple[Any, Any]], workers: int) -> None:
+    """Each ``(function, job)`` of ``tasks``, in order: in this process for one worker (or one
+    task), else in spawned processes with their share of the cores each."""
+    if workers == 1 or len(tasks) <= 1:
+        for task in tasks:
+            logger.info("done: %s", _call(task))
         return
-    if workers == 1 or len(jobs) == 1:
-        for job in jobs:
-            logger.info("done: %s", function(job))
-        return
-    workers = min(workers, len(jobs))
+    workers = min(workers, len(tasks))
     threads = max(1, (os.cpu_count() or 1) // workers)
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(workers, mp_context=context, initializer=_limit_threads, initargs=(threads,)) as pool:
-        for directory in pool.map(function, jobs):
+        for directory in pool.map(_call, tasks):
             logger.info("done: %s", directory)
+
+
+def _call(task: tuple[Any, Any]) -> Any:
+    function, job = task
+    return function(job)
 
 
 def _map_on_backend(backend: Any, jobs: list[Any], own: list[Any], shared: Path) -> None:

@@ -92,3 +92,14 @@ def test_the_wall_time_of_a_failed_invocation_is_counted(tmp_path, monkeypatch):
     with pytest.raises(RuntimeError, match="went away"):
         module.reproduce(["mountain-car"], scale="smoke", out=tmp_path)
     assert json.loads((tmp_path / "mountain-car" / "timing.json").read_text())["smoke"] > 0
+
+
+def test_with_several_workers_the_baselines_run_beside_the_first_run_not_after_the_last():
+    from gprl.cli.reproduce import schedule
+
+    runs = [("run", seed) for seed in range(3)]
+    baselines = ("baselines", None)
+    assert schedule(runs, baselines, 2) == [runs[0], baselines, runs[1], runs[2]]
+    assert schedule(runs, baselines, 1) == [*runs, baselines]
+    assert schedule([], baselines, 2) == [baselines]
+    assert schedule(runs, None, 2) == runs  # finished baselines are not scheduled
