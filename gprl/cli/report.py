@@ -30,6 +30,7 @@ import pandas as pd
 
 from gprl.atomic import write_text_atomically
 from gprl.envs.registry import get_benchmark
+from gprl.search.checkpoint import read_checkpoint
 from gprl.settings import ExperimentSettings, sr_settings
 
 POLICY_LEVELS = {0: (1, 15), 30: (21, 29)}  # by history: MC/CPB Figs. 6-7, IB Fig. 8
@@ -139,7 +140,7 @@ def benchmark_section(directory: Path) -> str:
     nn = json.loads((baselines / "nn_policy.json").read_text()) if (baselines / "nn_policy.json").is_file() else None
     fronts = pd.concat([_front(run).assign(seed=int(run.name.removeprefix("run-seed"))) for run in runs],
                        ignore_index=True) if runs else pd.DataFrame()
-    lines = [f"## {benchmark.id}", "", _settings_table(settings, len(runs)), ""]
+    lines = [f"## {benchmark.id}", "", _settings_table(settings, len(runs)), "", *unfinished_lines(directory, settings)]
     if fronts.empty:
         return "\n".join([*lines, "No finished run yet.", ""])
     model = squashed(fronts, "model_penalty")
@@ -159,6 +160,37 @@ def benchmark_section(directory: Path) -> str:
     lines += _numbers(benchmark, fronts, model, real, nn, zero, settings, directory)
     lines += _own_model_lines(directory, real)
     return "\n".join(lines)
+
+
+def unfinished_lines(directory: Path, settings: ExperimentSettings) -> list[str]:
+    """How far the unfinished searches have got, from their checkpoints: a paper-scale
+    experiment is spread over several working sessions, and its report says where it stands."""
+    sr_generations = sr_settings(settings.benchmark, settings.scale)["n_generations"]
+    searches = [(run.name, run / "checkpoint.json", settings.n_generations)
+                for run in sorted(directory.glob("run-seed*")) if not (run / "front_real.csv").is_file()]
+    if not (directory / "baselines" / "sr_summary.json").is_file():
+        searches += [(f"SR baseline, action `{path.stem}`", path, sr_generations)
+                     for path in sorted((directory / "baselines" / "sr_checkpoints").glob("*.json"))
+                     if not path.name.endswith(".cache.json")]
+    rows = []
+    for name, path, n_generations in searches:
+        if not path.is_file():
+            rows.append(f"| {name} | not started | | |")
+            continue
+        try:
+            state = read_checkpoint(path)
+            record, generation = state["records"][-1], int(state["generation"])
+            best, level = -float(record["best_fitness"]), float(record["best_complexity"])
+            hours = float(state["seconds_elapsed"]) / 3600
+        except (ValueError, KeyError, TypeError, IndexError) as error:
+            rows.append(f"| {name} | checkpoint not readable ({str(error)[:80]}) | | |")
+            continue
+        rows.append(f"| {name} | {generation:,} of {n_generations:,} | {best:.4g} (complexity {level:g}) | {hours:.1f} h |")
+    if not rows:
+        return []
+    return ["Unfinished searches (they resume from these checkpoints):", "",
+            "| search | generation | best penalty so far (model; SR: regression error) | search time |",
+            "|---|---|---|---|", *rows, ""]
 
 
 def _own_model_lines(directory: Path, shared_real: pd.DataFrame) -> list[str]:

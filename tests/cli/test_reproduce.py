@@ -8,6 +8,8 @@ import shutil
 import pandas as pd
 
 from gprl.cli.main import main
+from gprl.cli.report import unfinished_lines
+from gprl.settings import ExperimentSettings
 
 
 def test_reproduce_runs_everything_and_a_killed_run_resumes_to_the_same_results(tmp_path, capsys):
@@ -37,8 +39,13 @@ def test_reproduce_runs_everything_and_a_killed_run_resumes_to_the_same_results(
     for name in ("front.json", "front_real.csv", "history.csv", "zero_action_real.csv"):
         (directory / "run-seed1" / name).unlink()
     (directory / "fig_real_fronts.png").unlink()
+    settings = ExperimentSettings.from_dict(json.loads((directory / "shared" / "config.json").read_text()))
+    n = settings.n_generations
+    unfinished = [line for line in unfinished_lines(directory, settings) if "run-seed" in line]
+    assert len(unfinished) == 1 and unfinished[0].startswith(f"| run-seed1 | {n} of {n} | ")  # the report says so
     capsys.readouterr()
     assert main(arguments) == 0
+    assert unfinished_lines(directory, settings) == []
     assert (directory / "run-seed1" / "front.json").read_text() == front
     pd.testing.assert_frame_equal(pd.read_csv(directory / "real_fronts.csv"), real)
     assert (directory / "fig_real_fronts.png").is_file()
