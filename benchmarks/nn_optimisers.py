@@ -8,7 +8,8 @@ and fitness (:meth:`NeuralPolicyBaseline.problem
 
 * **flatness**: from the CMA-ES solution, the share of random directions in which a small
   step leaves the return exactly unchanged (a finite-difference gradient of zero), for steps
-  of 10⁻⁴, 10⁻³ and 10⁻² of the weights' scale;
+  of 10⁻⁴, 10⁻³ and 10⁻² of the weights' scale, and the median size of the change where
+  there is one (a jump of one rollout's failure step, not a slope);
 * **search**: the best return CMA-ES finds against random search drawing as many nets from
   CMA-ES's own starting distribution (zero mean, 1/√fan-in per weight).
 
@@ -46,16 +47,25 @@ def scores(run, layout, scaling, vectors: np.ndarray) -> np.ndarray:
 
 
 def flatness(run, layout, scaling, weights: np.ndarray, n_directions: int, rng: np.random.Generator) -> dict:
-    """Share of random unit directions in which a step of each size leaves the fitness unchanged."""
-    base = scores(run, layout, scaling, weights[None])[0]
+    """Share of random unit directions in which a step of each size leaves the fitness unchanged.
+
+    The unmoved net is scored in the same batch as the moved ones: the batched matrix products
+    of the nets round differently for other batch sizes, and near a failure threshold that
+    rounding alone changes a return (``batch_size_difference``: the unmoved net alone against
+    in a batch), which would read as a slope that is not there.
+    """
+    alone = scores(run, layout, scaling, weights[None])[0]
     scale = np.sqrt(np.mean(weights**2))
     directions = rng.standard_normal((n_directions, len(weights)))
     directions /= np.linalg.norm(directions, axis=1, keepdims=True) / np.sqrt(len(weights))  # unit RMS per weight
-    shares = {}
+    shares, changes, base = {}, {}, alone
     for step in STEPS:
-        moved = scores(run, layout, scaling, weights[None] + step * scale * directions)
+        batch = scores(run, layout, scaling, np.vstack([weights[None], weights[None] + step * scale * directions]))
+        base, moved = batch[0], batch[1:]
         shares[f"{step:g}"] = float(np.mean(moved == base))
-    return {"fitness": float(base), "unchanged_share": shares}
+        changes[f"{step:g}"] = float(np.median(np.abs(moved - base)))
+    return {"fitness": float(base), "batch_size_difference": float(base - alone), "unchanged_share": shares,
+            "median_absolute_change": changes}
 
 
 def random_search(run, layout, scaling, n_samples: int, batch: int, sigma0: float, rng: np.random.Generator) -> float:

@@ -11,16 +11,23 @@ Why CMA-ES (the paper does not say how its nets were trained): the MC and CPB re
 step functions of the state (−1 until the goal; 0 or −1 by the failure region), so the return
 is piecewise constant in the weights and its gradient is zero almost everywhere. CMA-ES
 (Hansen & Ostermeier 2001, the ``cma`` package) needs only the ranking of sampled weight
-vectors, which the mean over many start states gives in fine steps. Measured on a quick MC
-run's model (``benchmarks/nn_optimisers.py``, ``results/issue-9/nn_optimisers.jsonl``): at
-the same 2,850 samples CMA-ES reached −42.6 where random search from its starting distribution
-reached −45.0; from the CMA-ES solution, steps of 10⁻³ of the weights' scale moved the return
-in every one of 100 random directions, steps of 10⁻⁴ in 82 of them -- a staircase of fine
-steps, whose exact gradient is zero between them. For nets with more than
-``full_covariance_limit`` weights (the IB's three nets: 10,923) it runs separable CMA-ES
-(Ros & Hansen 2008: a diagonal covariance, linear cost per sample) -- a full covariance of
-10⁴ dimensions would cost 10⁸ numbers and cubic-time eigendecompositions. Initial step
-sizes are 1/√fan-in per weight, so no layer starts saturated.
+vectors, which the mean over many start states gives in fine steps. Measured with
+``benchmarks/nn_optimisers.py`` (``results/issue-9/nn_optimisers.jsonl``), 300 iterations:
+
+* MC, a quick run's model: at the same 2,850 samples CMA-ES reached −42.6 where random
+  search from its starting distribution reached −45.0; from the CMA-ES solution, steps of
+  10⁻³ of the weights' scale moved the return in every one of 100 random directions, steps
+  of 10⁻⁴ in 82 of them -- a staircase of fine steps, whose exact gradient is zero between them;
+* CPB, the paper-scale shared model (1,000 data start states): at 5,700 samples CMA-ES
+  reached −28.88, random search −29.70. From the CMA-ES solution every one of 200 directions
+  moved the return already at 10⁻⁴, by a median 4·10⁻⁴, and scoring the same net alone
+  instead of in a batch of 201 moved it by 10⁻⁴ (batched products round differently): the
+  solution sits on failure thresholds, where a finite-difference gradient is rounding noise.
+
+For nets with more than ``full_covariance_limit`` weights (the IB's three nets: 10,923) it
+runs separable CMA-ES (Ros & Hansen 2008: a diagonal covariance, linear cost per sample) --
+a full covariance of 10⁴ dimensions would cost 10⁸ numbers and cubic-time
+eigendecompositions. Initial step sizes are 1/√fan-in per weight, so no layer starts saturated.
 """
 
 from __future__ import annotations
