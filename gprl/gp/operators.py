@@ -26,7 +26,7 @@ import numpy as np
 from deap import gp, tools
 
 from gprl.gp.complexity import TreeLimits, within_limits
-from gprl.gp.individual import PolicyIndividual, copy_tree, fitness_value
+from gprl.gp.individual import PolicyIndividual, copy_tree, fitness_value, tree_identity
 from gprl.gp.primitive import Constant
 from gprl.gp.primitive_set import PolicyPrimitiveSet
 
@@ -142,7 +142,7 @@ def swap_subtrees(tree1: gp.PrimitiveTree, tree2: gp.PrimitiveTree,
     child1, child2 = copy_tree(tree1), copy_tree(tree2)
     with python_random_from(rng):
         gp.cxOnePoint(child1, child2)
-    if str(child1) == str(tree1) and str(child2) == str(tree2):
+    if tree_identity(child1) == tree_identity(tree1) and tree_identity(child2) == tree_identity(tree2):
         return None
     return child1, child2
 
