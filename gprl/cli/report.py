@@ -55,8 +55,10 @@ DIFFERENCES = """## Where this reproduction differs from the paper, and why
   under the formula's (`real_return_quality` in `front_real.csv`).
 * **The NN policy's training.** The paper does not say how it trained its nets. Ours are
   trained by CMA-ES on the runs' own fitness; MC and CPB rewards are step functions of the
-  weights. The output layer is linear, scaled to the action range and clipped, our reading.
-  The iteration counts are in each `nn_policy.json`.
+  weights, so the return has no useful gradient. At equal samples CMA-ES beat random search on
+  both (MC −42.6 against −45.0, CPB −28.88 against −29.70; `benchmarks/nn_optimisers.py`,
+  `results/issue-9/nn_optimisers.jsonl`). The output layer is linear, scaled to the action range
+  and clipped, our reading. The iteration counts are in each `nn_policy.json`.
 * **The NN policy's complexity.** It is the complexity of the equivalent equation, counted with
   the paper's weights: 1,681 / 2,481 / 43,683 against the paper's 1,581 / 2,471 / 43,617. No one
   counting rule reproduces all three of the paper's numbers.
