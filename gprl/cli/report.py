@@ -391,6 +391,9 @@ def _numbers(benchmark: Any, fronts: pd.DataFrame, model: pd.DataFrame, real: pd
         if protocol in zero and len(sr):
             better = _levels_where_better(gprl, sr)
             rows.append(f"| complexities where GPRL's squashed median beats SR ({protocol}) | {better} | — |")
+        if protocol in _nn_real(nn):
+            rows.append(f"| complexities where GPRL's squashed median matches or beats the NN policy ({protocol}) | "
+                        f"{_levels_at_most(gprl, _nn_real(nn)[protocol])} | — |")
     timing = directory / "timing.json"
     if timing.is_file():
         seconds = json.loads(timing.read_text()).get(settings.scale)
@@ -408,6 +411,22 @@ def _levels_where_better(gprl: pd.DataFrame, sr: pd.DataFrame) -> str:
         if len(ours) and len(theirs) and ours.iloc[-1] < theirs.iloc[-1]:
             better.append(f"{level:g}")
     return ", ".join(better) if better else "none"
+
+
+def _levels_at_most(gprl: pd.DataFrame, penalty: float) -> str:
+    """The complexities whose squashed median is at most ``penalty``, runs of consecutive front
+    levels as ranges (``5–29``): the paper's claim is "from complexity c on"."""
+    levels = gprl.sort_values("complexity")
+    good = (levels["median"] <= penalty).tolist()
+    spans, start = [], None
+    for index, (level, ok) in enumerate(zip(levels["complexity"], good)):
+        if ok and start is None:
+            start = level
+        if start is not None and (not ok or index == len(good) - 1):
+            stop = level if ok else levels["complexity"].iloc[index - 1]
+            spans.append(f"{start:g}" if stop == start else f"{start:g}–{stop:g}")
+            start = None
+    return ", ".join(spans) if spans else "none"
 
 
 def _write_policies(directory: Path, fronts: pd.DataFrame, settings: ExperimentSettings) -> None:

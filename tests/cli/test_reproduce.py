@@ -25,6 +25,7 @@ def test_reproduce_runs_everything_and_a_killed_run_resumes_to_the_same_results(
             assert f"mountain-car/{name}" in report
     assert "| NN policy, complexity of its equation | 1681 | 1581 |" in report
     assert "| `/` | 2 |" in report and "| selection | tournament (size 3) |" in report  # Tables 1 and 2
+    assert "| complexities where GPRL's squashed median matches or beats the NN policy (initial) |" in report
     # every run and both baselines used the one shared model
     shared = (directory / "shared" / "model" / "weights.pt").read_bytes()
     for run in ("run-seed0", "run-seed1", "baselines"):
@@ -110,3 +111,14 @@ def test_with_several_workers_the_baselines_run_beside_the_first_run_not_after_t
     assert schedule(runs, baselines, 1) == [*runs, baselines]
     assert schedule([], baselines, 2) == [baselines]
     assert schedule(runs, None, 2) == runs  # finished baselines are not scheduled
+
+
+def test_the_levels_where_gprl_matches_the_nn_policy_read_as_ranges_of_front_levels():
+    from gprl.cli.report import _levels_at_most
+
+    medians = pd.DataFrame({"complexity": [1, 3, 5, 7, 9, 11], "median": [30.0, 29.0, 28.5, 28.0, 27.9, 29.5]})
+    assert _levels_at_most(medians, 28.0) == "7–9"
+    assert _levels_at_most(medians, 29.0) == "3–9"
+    assert _levels_at_most(medians, 30.0) == "1–11"
+    assert _levels_at_most(medians, 20.0) == "none"
+    assert _levels_at_most(medians.assign(median=[1.0, 5.0, 1.0, 5.0, 5.0, 1.0]), 2.0) == "1, 5, 11"
