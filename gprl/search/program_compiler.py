@@ -99,42 +99,42 @@ def compile_programs(trees: Sequence[Sequence[Any]], groups: np.ndarray, primiti
         by_shape.setdefault(tuple([node.name for node in tree]), []).append(index)
     n_trees = len(trees)
     groups = np.asarray(groups, dtype=np.int64)
-    parts: dict[str, list[np.ndarray]] = {key: [] for key in _PART_NAMES}
-    tree_program = np.zeros(n_trees, dtype=np.int64)
-    totals = {"instructions": 0, "constants": 0, "externals": 0, "programs": 0}
+    # The layout: trees shape by shape, each tree's programs, instructions, constants and
+    # external nodes in one block. Every per-tree offset is an exclusive cumulative sum, and
+    # every table one concatenation (a few numpy calls in all, not a dozen per shape).
+    ordered = np.asarray([member for members in by_shape.values() for member in members], dtype=np.int64)
+    tree_shapes, constant_parts = [], []
     for shape_key, members in by_shape.items():
         shape = compiler.shape(shape_key, trees[members[0]])
-        members_array = np.asarray(members, dtype=np.int64)
-        k = len(members)
-        instruction_base = totals["instructions"] + np.arange(k) * len(shape.code)
-        constant_base = totals["constants"] + np.arange(k) * len(shape.constant_positions)
-        external_base = totals["externals"] + np.arange(k) * len(shape.external_program)
-        program_base = totals["programs"] + np.arange(k) * len(shape.program_start)
-        code = np.tile(shape.code, (k, 1))
-        operand = code[:, 2].reshape(k, -1)
-        operand += np.where(shape.code[:, 0] == CONSTANT, 1, 0)[None, :] * constant_base[:, None]
-        operand += np.where(shape.code[:, 0] == EXTERNAL, 1, 0)[None, :] * external_base[:, None]
-        code[:, 2] = operand.reshape(-1)
-        parts["code"].append(code)
-        parts["constants"].append(compiler.constants(shape, [trees[member] for member in members]))
-        parts["program_start"].append((shape.program_start[None, :] + instruction_base[:, None]).reshape(-1))
-        parts["program_stop"].append((shape.program_stop[None, :] + instruction_base[:, None]).reshape(-1))
-        parts["program_root"].append(np.tile(shape.program_root, k))
-        parts["program_level"].append(np.tile(shape.program_level, k))
-        parts["program_group"].append(np.repeat(groups[members_array], len(shape.program_start)))
-        local_sink = shape.program_sink[None, :]
-        parts["program_sink"].append(np.where(local_sink < 0, members_array[:, None],
-                                              n_trees + 3 * external_base[:, None] + local_sink).reshape(-1))
-        parts["external_program"].append((shape.external_program[None, :] + program_base[:, None]).reshape(-1))
-        parts["external_level"].append(np.tile(shape.external_level, k))
-        parts["external_name"].append(np.tile(shape.external_name, k))
-        tree_program[members_array] = program_base  # a tree's root program is its first
-        totals["instructions"] += k * len(shape.code)
-        totals["constants"] += k * len(shape.constant_positions)
-        totals["externals"] += k * len(shape.external_program)
-        totals["programs"] += k * len(shape.program_start)
-    joined = {key: np.concatenate(items) if items else np.zeros(0, dtype=np.int64) for key, items in parts.items()}
-    n_externals = totals["externals"]
+        tree_shapes.extend([shape] * len(members))
+        constant_parts.append(compiler.constants(shape, [trees[member] for member in members]))
+    n_code = np.asarray([len(shape.code) for shape in tree_shapes], dtype=np.int64)
+    n_programs = np.asarray([len(shape.program_start) for shape in tree_shapes], dtype=np.int64)
+    n_tree_externals = np.asarray([len(shape.external_program) for shape in tree_shapes], dtype=np.int64)
+    instruction_base, program_base, external_base = (_exclusive_sums(counts)
+                                                      for counts in (n_code, n_programs, n_tree_externals))
+    constant_base = _exclusive_sums(np.asarray([len(shape.constant_positions) for shape in tree_shapes], dtype=np.int64))
+    joined = {name: _joined([getattr(shape, name) for shape in tree_shapes]) for name in _SHAPE_TABLES}
+    code = joined["code"].reshape(-1, 5).copy()
+    operation = code[:, 0]
+    code[:, 2] += np.where(operation == CONSTANT, np.repeat(constant_base, n_code), 0)
+    code[:, 2] += np.where(operation == EXTERNAL, np.repeat(external_base, n_code), 0)
+    program_tree = np.repeat(ordered, n_programs)
+    program_offset = np.repeat(instruction_base, n_programs)
+    local_sink = joined["program_sink"]
+    tree_program = np.zeros(n_trees, dtype=np.int64)
+    tree_program[ordered] = program_base  # a tree's root program is its first
+    n_externals = int(n_tree_externals.sum())
+    joined.update(
+        code=code,
+        constants=_joined(constant_parts, dtype=np.float64),
+        program_start=joined["program_start"] + program_offset,
+        program_stop=joined["program_stop"] + program_offset,
+        program_group=groups[program_tree],
+        program_sink=np.where(local_sink < 0, program_tree,
+                              n_trees + 3 * np.repeat(external_base, n_programs) + local_sink),
+        external_program=joined["external_program"] + np.repeat(program_base, n_tree_externals),
+    )
     program_level = joined["program_level"].astype(np.int64)
     tables = ProgramTables(
         n_inputs=len(primitive_set.variable_names),
@@ -162,8 +162,19 @@ def compile_programs(trees: Sequence[Sequence[Any]], groups: np.ndarray, primiti
                         program_group=joined["program_group"].astype(np.int64), n_groups=n_groups)
 
 
-_PART_NAMES = ("code", "constants", "program_start", "program_stop", "program_root", "program_level",
-               "program_group", "program_sink", "external_program", "external_level", "external_name")
+_SHAPE_TABLES = ("code", "program_start", "program_stop", "program_root", "program_level", "program_sink",
+                 "external_program", "external_level", "external_name")
+
+
+def _exclusive_sums(counts: np.ndarray) -> np.ndarray:
+    """Where each item's block starts when blocks of ``counts`` lie end to end."""
+    sums = np.zeros(len(counts), dtype=np.int64)
+    np.cumsum(counts[:-1], out=sums[1:])
+    return sums
+
+
+def _joined(arrays: Sequence[np.ndarray], dtype: Any = np.int64) -> np.ndarray:
+    return np.concatenate(arrays) if len(arrays) else np.zeros(0, dtype=dtype)
 
 
 @dataclass(frozen=True)
