@@ -144,7 +144,7 @@ def benchmark_section(directory: Path) -> str:
                        ignore_index=True) if runs else pd.DataFrame()
     lines = [f"## {benchmark.id}", "", _settings_table(settings, len(runs)), "", *unfinished_lines(directory, settings)]
     if fronts.empty:
-        return "\n".join([*lines, "No finished run yet.", ""])
+        return "\n".join([*lines, "No finished run yet.", "", *_baseline_lines(benchmark, nn)])
     model = squashed(fronts, "model_penalty")
     model.to_csv(directory / "model_fronts.csv", index=False)
     real = pd.concat([squashed(fronts, f"real_penalty_{protocol}").assign(start_states=protocol, method="GPRL")
@@ -400,6 +400,20 @@ def _numbers(benchmark: Any, fronts: pd.DataFrame, model: pd.DataFrame, real: pd
         if seconds is not None:
             rows.append(f"| wall time of this experiment here | {seconds / 3600:.2f} h | — |")
     return [*rows, "", f"Policies of every run: [{directory.name}/policies.md]({directory.name}/policies.md).", ""]
+
+
+def _baseline_lines(benchmark: Any, nn: dict[str, Any] | None) -> list[str]:
+    """The NN policy's numbers while no GPRL run has finished (its training takes minutes, a
+    paper-scale search days), so a reader sees the bar the runs will be held to."""
+    if nn is None:
+        return []
+    paper = benchmark.paper_numbers
+    rows = ["The NN policy baseline, already trained:", "", "| quantity | gprl | paper |", "|---|---|---|",
+            f"| NN policy, model penalty | {-nn['model_return']:.4g} | {paper.get('nn_policy_penalty', '—')} |",
+            f"| NN policy, complexity of its equation | {nn['complexity']:g} | {paper.get('nn_policy_complexity', '—')} |"]
+    rows += [f"| real penalty, {protocol} starts: NN policy | {penalty:.4g} | — |"
+             for protocol, penalty in _nn_real(nn).items()]
+    return [*rows, ""]
 
 
 def _levels_where_better(gprl: pd.DataFrame, sr: pd.DataFrame) -> str:

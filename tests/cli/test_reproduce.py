@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from pathlib import Path
 
 import pandas as pd
 
@@ -122,3 +123,21 @@ def test_the_levels_where_gprl_matches_the_nn_policy_read_as_ranges_of_front_lev
     assert _levels_at_most(medians, 30.0) == "1–11"
     assert _levels_at_most(medians, 20.0) == "none"
     assert _levels_at_most(medians.assign(median=[1.0, 5.0, 1.0, 5.0, 5.0, 1.0]), 2.0) == "1, 5, 11"
+
+
+def test_before_any_run_finishes_the_report_shows_the_trained_nn_policy_against_the_paper(tmp_path):
+    from gprl.cli.report import benchmark_section
+
+    directory = tmp_path / "cart-pole"
+    (directory / "baselines").mkdir(parents=True)
+    shutil.copy(Path(__file__).parents[2] / "results/paper/cart-pole/shared/config.json", directory / "baselines" / "config.json")
+    nn = {"model_return": -28.83, "complexity": 2481,
+          "real": [{"start_states": "initial", "real_return": -6.75}, {"start_states": "data", "real_return": -29.45}]}
+    (directory / "baselines" / "nn_policy.json").write_text(json.dumps(nn))
+    section = benchmark_section(directory)
+    assert "No finished run yet." in section
+    assert "| NN policy, model penalty | 28.83 | 27.1 |" in section  # ours beside the paper's
+    assert "| NN policy, complexity of its equation | 2481 | 2471 |" in section
+    assert "| real penalty, data starts: NN policy | 29.45 | — |" in section
+    (directory / "baselines" / "nn_policy.json").unlink()
+    assert "NN policy" not in benchmark_section(directory)
