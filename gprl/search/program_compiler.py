@@ -328,12 +328,16 @@ def _children(tree: Sequence[Any]) -> list[tuple[int, ...]]:
     """Positions of each node's arguments, in order; refuses a tree that is not one prefix expression."""
     children: list[tuple[int, ...]] = [()] * len(tree)
     stack: list[int] = []
+    pop, push = stack.pop, stack.append
     for position in range(len(tree) - 1, -1, -1):
         arity = tree[position].arity
-        if len(stack) < arity:
-            raise ValueError(f"tree {tree} is not a valid prefix expression: {tree[position].name!r} lacks arguments.")
-        children[position] = tuple(stack.pop() for _ in range(arity))
-        stack.append(position)
+        if arity:
+            if len(stack) < arity:
+                raise ValueError(f"tree {tree} is not a valid prefix expression: {tree[position].name!r} lacks arguments.")
+            # the first argument is on top of the stack (unrolled: every shape of every generation)
+            children[position] = (pop(), pop()) if arity == 2 else (pop(),) if arity == 1 else tuple(
+                [pop() for _ in range(arity)])
+        push(position)
     if len(stack) != 1:
         raise ValueError(f"tree {tree} is not a single prefix expression ({len(stack)} roots).")
     return children
