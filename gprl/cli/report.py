@@ -71,6 +71,7 @@ DIFFERENCES = """## Where this reproduction differs from the paper, and why
 
 # The experiment's settings, written by ``gprl reproduce`` to both (the same dict); the first found wins.
 SETTINGS_FILES = ("shared/config.json", "baselines/config.json")
+RECENT_GENERATIONS = 20  # the pace an unfinished search's time left is estimated at
 
 
 def write_report(out: Path, slugs: Sequence[str] = ()) -> Path:
@@ -177,22 +178,26 @@ def unfinished_lines(directory: Path, settings: ExperimentSettings) -> list[str]
     rows = []
     for name, path, n_generations in searches:
         if not path.is_file():
-            rows.append(f"| {name} | not started | | |")
+            rows.append(f"| {name} | not started | | | |")
             continue
         try:
             state = read_checkpoint(path)
             record, generation = state["records"][-1], int(state["generation"])
             best, level = -float(record["best_fitness"]), float(record["best_complexity"])
             hours = float(state["seconds_elapsed"]) / 3600
+            recent = [float(item["seconds"]) for item in state["records"][-RECENT_GENERATIONS:]]
         except (ValueError, KeyError, TypeError, IndexError) as error:
-            rows.append(f"| {name} | checkpoint not readable ({str(error)[:80]}) | | |")
+            rows.append(f"| {name} | checkpoint not readable ({str(error)[:80]}) | | | |")
             continue
-        rows.append(f"| {name} | {generation:,} of {n_generations:,} | {best:.4g} (complexity {level:g}) | {hours:.1f} h |")
+        left = f"{max(n_generations - generation, 0) * float(np.mean(recent)) / 3600:.1f} h" if recent else "—"
+        rows.append(f"| {name} | {generation:,} of {n_generations:,} | {best:.4g} (complexity {level:g}) | "
+                    f"{hours:.1f} h | {left} |")
     if not rows:
         return []
-    return ["Unfinished searches (they resume from these checkpoints):", "",
-            "| search | generation | best penalty so far (model; SR: regression error) | search time |",
-            "|---|---|---|---|", *rows, ""]
+    return ["Unfinished searches (they resume from these checkpoints; the time left is at the pace of their "
+            f"last {RECENT_GENERATIONS} generations here):", "",
+            "| search | generation | best penalty so far (model; SR: regression error) | search time | time left |",
+            "|---|---|---|---|---|", *rows, ""]
 
 
 def _own_model_lines(directory: Path, shared_real: pd.DataFrame) -> list[str]:

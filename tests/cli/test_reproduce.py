@@ -45,6 +45,7 @@ def test_reproduce_runs_everything_and_a_killed_run_resumes_to_the_same_results(
     n = settings.n_generations
     unfinished = [line for line in unfinished_lines(directory, settings) if "run-seed" in line]
     assert len(unfinished) == 1 and unfinished[0].startswith(f"| run-seed1 | {n} of {n} | ")  # the report says so
+    assert unfinished[0].endswith("| 0.0 h |")  # nothing left to run but the evaluation
     capsys.readouterr()
     assert main(arguments) == 0
     assert unfinished_lines(directory, settings) == []
@@ -141,3 +142,19 @@ def test_before_any_run_finishes_the_report_shows_the_trained_nn_policy_against_
     assert "| real penalty, data starts: NN policy | 29.45 | — |" in section
     (directory / "baselines" / "nn_policy.json").unlink()
     assert "NN policy" not in benchmark_section(directory)
+
+
+def test_an_unfinished_search_reports_its_time_left_at_the_pace_of_its_last_generations(tmp_path, monkeypatch):
+    from gprl.cli import report
+
+    settings = ExperimentSettings.from_dict(json.loads(
+        (Path(__file__).parents[2] / "results/paper/cart-pole/shared/config.json").read_text()))
+    (tmp_path / "run-seed0").mkdir()
+    (tmp_path / "run-seed0" / "checkpoint.json").write_text("{}")
+    slow_start = [{"seconds": 100.0, "best_fitness": -30.0, "best_complexity": 9.0}] * 50
+    recent = [{"seconds": 9.0, "best_fitness": -28.9, "best_complexity": 65.0}] * report.RECENT_GENERATIONS
+    state = {"generation": 200, "seconds_elapsed": 7200.0, "records": slow_start + recent}
+    monkeypatch.setattr(report, "read_checkpoint", lambda path: state)
+    [row] = [line for line in report.unfinished_lines(tmp_path, settings) if "run-seed0" in line]
+    # 800 generations to go at the last generations' 9 s, not at the slow start's pace
+    assert row == "| run-seed0 | 200 of 1,000 | 28.9 (complexity 65) | 2.0 h | 2.0 h |"
