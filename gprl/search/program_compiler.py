@@ -135,23 +135,23 @@ def compile_programs(trees: Sequence[Sequence[Any]], groups: np.ndarray, primiti
                               n_trees + 3 * np.repeat(external_base, n_programs) + local_sink),
         external_program=joined["external_program"] + np.repeat(program_base, n_tree_externals),
     )
-    program_level = joined["program_level"].astype(np.int64)
+    program_level = joined["program_level"].astype(np.int64, copy=False)
     tables = ProgramTables(
         n_inputs=len(primitive_set.variable_names),
         n_levels=int(program_level.max()) + 1 if len(program_level) else 1,
         widest=max((len(tree) for tree in trees), default=1),
         epsilon=epsilon,
-        code=joined["code"].reshape(-1, 5).astype(np.int64),
+        code=joined["code"].reshape(-1, 5).astype(np.int64, copy=False),
         constants=joined["constants"].astype(np.float32),
-        program_start=joined["program_start"].astype(np.int64),
-        program_stop=joined["program_stop"].astype(np.int64),
-        program_root=joined["program_root"].astype(np.int64),
-        program_sink=joined["program_sink"].astype(np.int64),
+        program_start=joined["program_start"].astype(np.int64, copy=False),
+        program_stop=joined["program_stop"].astype(np.int64, copy=False),
+        program_root=joined["program_root"].astype(np.int64, copy=False),
+        program_sink=joined["program_sink"].astype(np.int64, copy=False),
         program_level=program_level,
         tree_program=tree_program,
-        external_program=joined["external_program"].astype(np.int64),
-        external_level=joined["external_level"].astype(np.int64),
-        external_name=joined["external_name"].astype(np.int64),
+        external_program=joined["external_program"].astype(np.int64, copy=False),
+        external_level=joined["external_level"].astype(np.int64, copy=False),
+        external_name=joined["external_name"].astype(np.int64, copy=False),
         external_arguments=n_trees + 3 * np.arange(n_externals, dtype=np.int64)[:, None] + np.arange(3)[None, :],
         external_names=tuple(compiler.external_names),
         external_functions=dict(compiler.functions),
@@ -159,7 +159,7 @@ def compile_programs(trees: Sequence[Sequence[Any]], groups: np.ndarray, primiti
     )
     order = np.argsort(program_level, kind="stable")
     return TreePrograms(tables, programs=order, externals=np.arange(n_externals), tree_rows=np.arange(n_trees),
-                        program_group=joined["program_group"].astype(np.int64), n_groups=n_groups)
+                        program_group=joined["program_group"].astype(np.int64, copy=False), n_groups=n_groups)
 
 
 _SHAPE_TABLES = ("code", "program_start", "program_stop", "program_root", "program_level", "program_sink",
