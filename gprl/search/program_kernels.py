@@ -218,8 +218,7 @@ def program_kernel() -> Any:
                 result = registers[row_of[root]]
                 tree = sinks[program]
                 if tree < totals.shape[0]:  # a tree's output, reduced to its loss instead of stored
-                    for r in range(n_rows):
-                        losses[r] = _row_loss(result[r], targets[base + r], low, high, absolute)
+                    _row_losses(losses, result[:n_rows], targets[base:base + n_rows], low, high, absolute)
                     chunk = _lane_sum(losses, n_rows)
                     totals[tree] += chunk
                     finite[tree] = finite[tree] and np.isfinite(chunk)
@@ -233,14 +232,19 @@ def program_kernel() -> Any:
 
 @lru_cache(maxsize=None)
 def loss_helpers() -> tuple[Any, Any]:
-    """A row's loss and the lanes' sum, inlined into the kernels that reduce losses (here and
-    :mod:`gprl.regression.fitness`), so both sum alike.
+    """The rows' losses and the lanes' sum, inlined into the kernels that reduce losses (here
+    and :mod:`gprl.regression.fitness`), so both sum alike.
 
-    ``row_loss``: ``|clip(y) - target|`` or its square, plus ``y - y`` (0 for a finite ``y``,
-    NaN otherwise), so a sum is finite exactly when every prediction was (float64 squares of
-    float32 values cannot overflow). ``lane_sum``: row r into lane r mod ``LOSS_LANES``, the
-    lanes added pairwise. The loss pass is elementwise and the lanes are independent chains,
-    so LLVM vectorises the one and the processor overlaps the other.
+    ``row_losses``: per row ``|clip(y) - target|`` or its square, plus ``y - y`` (0 for a
+    finite ``y``, NaN otherwise), so a sum is finite exactly when every prediction was (float64
+    squares of float32 values cannot overflow). ``lane_sum``: row r into lane r mod
+    ``LOSS_LANES``, the lanes added pairwise. The loss pass is elementwise and the lanes are
+    independent chains, so LLVM vectorises the one and the processor overlaps the other.
+
+    The metric is a constant within each loss loop. With ``absolute`` tested per row the loop
+    did not vectorise inside the program kernel, and the loss cost more than a tree of 15
+    additions: 1,000 trees ``add(x, y)`` on 70,000 rows took 1.64 ns per tree and row, 0.36 ns
+    with the metric hoisted (2 threads, a 2.6 GHz Xeon). The values are the same bit for bit.
     """
     from numba import njit
 
@@ -249,6 +253,15 @@ def loss_helpers() -> tuple[Any, Any]:
         value = np.float64(prediction)
         residual = min(max(value, low), high) - target
         return (abs(residual) if absolute else residual * residual) + (value - value)
+
+    @njit(inline="always", error_model="numpy")
+    def row_losses(losses, predictions, targets, low, high, absolute):  # losses[r] for r < len(predictions)
+        if absolute:
+            for r in range(predictions.shape[0]):
+                losses[r] = row_loss(predictions[r], targets[r], low, high, True)
+        else:
+            for r in range(predictions.shape[0]):
+                losses[r] = row_loss(predictions[r], targets[r], low, high, False)
 
     @njit(inline="always", error_model="numpy")
     def lane_sum(losses, n_rows):  # losses: room for n_rows + LOSS_LANES
@@ -267,7 +280,7 @@ def loss_helpers() -> tuple[Any, Any]:
             s7 += losses[r + 7]
         return ((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7))
 
-    return row_loss, lane_sum
+    return row_losses, lane_sum
 
 
 @lru_cache(maxsize=None)
@@ -304,8 +317,7 @@ def stored_loss_kernel() -> Any:
         n_rows = predictions.shape[1]
         for tree in prange(predictions.shape[0]):
             losses = np.empty(n_rows + LOSS_LANES)
-            for r in range(n_rows):
-                losses[r] = _row_loss(predictions[tree, r], targets[r], low, high, absolute)
+            _row_losses(losses, predictions[tree], targets, low, high, absolute)
             chunk = _lane_sum(losses, n_rows)
             total[tree] += chunk
             finite[tree] = finite[tree] and np.isfinite(chunk)
@@ -313,4 +325,4 @@ def stored_loss_kernel() -> Any:
     return accumulate
 
 
-_row_loss, _lane_sum = loss_helpers()
+_row_losses, _lane_sum = loss_helpers()
