@@ -8,18 +8,23 @@
   so a bad value of kilobytes is not echoed back.
 * **Anything else** is a defect of gprl or a plugin: one line naming the exception, exit 1,
   and the traceback only with ``-v`` (to attach to a bug report).
-* Ctrl-C exits 130.
+* Ctrl-C exits 130; SIGTERM (``kill``, a batch scheduler's time limit) ends a command the
+  same way, through ``finally`` blocks (a reproduce still counts its wall time), and exits
+  143 (:class:`Terminated`, raised by :func:`sigterm_as_interrupt`).
 * A warning (misuse that still runs, e.g. action bounds taken from the data) prints
   ``gprl CMD: warning: <message>`` on one line, without the source line Python shows.
 """
 
 from __future__ import annotations
 
+import contextlib
+import signal
 import sys
+import threading
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
-__all__ = ["INPUT_ERRORS", "MAX_MESSAGE", "report", "warning_printer"]
+__all__ = ["INPUT_ERRORS", "MAX_MESSAGE", "Terminated", "report", "sigterm_as_interrupt", "warning_printer"]
 
 INPUT_ERRORS = (ValueError, TypeError, LookupError, OSError, OverflowError, RecursionError, MemoryError, ImportError)
 MAX_MESSAGE = 400
@@ -40,8 +45,39 @@ def one_line(error: BaseException) -> str:
     return text
 
 
+class Terminated(KeyboardInterrupt):
+    """The process was sent SIGTERM: unwound like Ctrl-C, reported with exit code 143 (128 + 15)."""
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """While inside, SIGTERM raises :class:`Terminated` in the main thread instead of ending
+    the process at once, so that ``finally`` blocks and worker shutdown run.
+
+    A handler someone else installed is left alone, and the previous one is restored on exit
+    (``gprl.cli.main`` may be called in-process). Outside the main thread this does nothing:
+    Python delivers signals to the main thread only.
+    """
+    if threading.current_thread() is not threading.main_thread() or \
+            signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL:
+        yield
+        return
+
+    def terminate(number: int, frame: object) -> None:
+        raise Terminated("terminated (SIGTERM)")
+
+    signal.signal(signal.SIGTERM, terminate)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 def report(command: str, error: BaseException, *, verbose: bool) -> int:
     """Print the one line for ``error`` raised by ``gprl command`` and return the exit code."""
+    if isinstance(error, Terminated):
+        print(f"gprl {command}: terminated (SIGTERM)", file=sys.stderr)
+        return 143
     if isinstance(error, KeyboardInterrupt):
         print(f"gprl {command}: interrupted", file=sys.stderr)
         return 130

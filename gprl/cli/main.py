@@ -31,11 +31,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         level=logging.INFO if arguments.verbose else logging.WARNING,
         format="%(levelname)s %(name)s: %(message)s",
     )
-    from gprl.cli.errors import report, warning_printer
+    from gprl.cli.errors import report, sigterm_as_interrupt, warning_printer
 
     try:
-        with warnings.catch_warnings():  # a warning is one line too, restored for an in-process caller
-            warnings.showwarning = warning_printer(arguments.command, warnings.showwarning)
+        with warnings.catch_warnings(), sigterm_as_interrupt():  # both restored for an in-process caller
+            warnings.showwarning = warning_printer(arguments.command, warnings.showwarning)  # one line too
             return int(arguments.handler(arguments) or 0)
     except (Exception, KeyboardInterrupt) as error:  # the one error path: gprl.cli.errors
         return report(arguments.command, error, verbose=arguments.verbose)

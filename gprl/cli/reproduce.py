@@ -194,9 +194,27 @@ def _map(tasks: list[tuple[Any, Any]], workers: int) -> None:
     workers = min(workers, len(tasks))
     threads = max(1, (os.cpu_count() or 1) // workers)
     context = multiprocessing.get_context("spawn")
+    others = set(multiprocessing.active_children())
     with ProcessPoolExecutor(workers, mp_context=context, initializer=_limit_threads, initargs=(threads,)) as pool:
-        for directory in pool.map(_call, tasks):
-            logger.info("done: %s", directory)
+        try:
+            for directory in pool.map(_call, tasks):
+                logger.info("done: %s", directory)
+        except KeyboardInterrupt:  # Ctrl-C or SIGTERM (gprl.cli.errors.Terminated)
+            # Leaving the pool would wait for the searches still running to finish, hours
+            # later; stopped now, they resume from their last checkpoints.
+            _stop(set(multiprocessing.active_children()) - others)
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+
+
+def _stop(workers: set[Any], *, seconds: float = 30.0) -> None:
+    """Terminate ``workers`` and wait until they have exited (polled: a ``join`` right after
+    the signal was seen to return with the worker still running)."""
+    for worker in workers:
+        worker.terminate()
+    deadline = time.monotonic() + seconds
+    while any(worker.is_alive() for worker in workers) and time.monotonic() < deadline:
+        time.sleep(0.02)
 
 
 def _call(task: tuple[Any, Any]) -> Any:

@@ -158,3 +158,57 @@ def test_an_unfinished_search_reports_its_time_left_at_the_pace_of_its_last_gene
     [row] = [line for line in report.unfinished_lines(tmp_path, settings) if "run-seed0" in line]
     # 800 generations to go at the last generations' 9 s, not at the slow start's pace
     assert row == "| run-seed0 | 200 of 1,000 | 28.9 (complexity 65) | 2.0 h | 2.0 h |"
+
+
+def _sigterm_is_default() -> bool:
+    import signal
+
+    return signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+
+
+def test_sigterm_unwinds_reproduce_like_ctrl_c_so_its_wall_time_is_counted(tmp_path, monkeypatch, capsys):
+    import os
+    import signal
+
+    import pytest
+
+    from gprl.cli import reproduce as module
+
+    if not _sigterm_is_default():
+        pytest.skip("another SIGTERM handler is installed: the signal would not reach gprl's")
+
+    def killed(settings, shared, *, progress):
+        shared.mkdir(parents=True)
+        os.kill(os.getpid(), signal.SIGTERM)  # a batch scheduler's time limit, say
+        raise AssertionError("SIGTERM did not interrupt")
+
+    monkeypatch.setattr(module, "prepare_shared", killed)
+    assert main(["reproduce", "mountain-car", "--scale", "smoke", "--out", str(tmp_path)]) == 143
+    assert "terminated (SIGTERM)" in capsys.readouterr().err
+    assert json.loads((tmp_path / "mountain-car" / "timing.json").read_text())["smoke"] > 0
+    assert _sigterm_is_default()  # restored for whoever called main in-process
+
+
+def test_an_interrupted_pool_stops_its_searches_instead_of_waiting_for_them(tmp_path):
+    import os
+    import signal
+    import threading
+    import time
+
+    import pytest
+
+    from gprl.cli.errors import Terminated, sigterm_as_interrupt
+    from gprl.cli.reproduce import _map
+
+    if not _sigterm_is_default():
+        pytest.skip("another SIGTERM handler is installed: the signal would not reach gprl's")
+    hours = [(time.sleep, 3600.0), (time.sleep, 3600.0)]  # two searches that would run for an hour
+    timer = threading.Timer(3.0, os.kill, (os.getpid(), signal.SIGTERM))
+    started = time.perf_counter()
+    with sigterm_as_interrupt(), pytest.raises(Terminated):
+        timer.start()
+        _map(hours, workers=2)
+    assert time.perf_counter() - started < 60
+    import multiprocessing
+
+    assert not multiprocessing.active_children()  # stopped and reaped: none is left running
