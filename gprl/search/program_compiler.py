@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from gprl.gp.primitive import CONSTANT_NAME, Constant
 from gprl.search.programs import (
     ABS, ADD, AND, CONSTANT, DIV, EXTERNAL, GT, IF, LT, MUL, OR, SUB, TANH, VARIABLE, ProgramTables, TreePrograms,
 )
@@ -244,9 +245,35 @@ class _ShapeCompiler:
             self.flags[name] = tuple(is_bool_type(kind) for kind in argument_types)
         return self.external_names.index(name)
 
-    def _work_out(self, tree: Sequence[Any]) -> _Shape:
+    def _leaf(self, node: Any, position: int, constant_positions: list[int], fixed_values: list[float],
+              ) -> tuple[int, int, int, int, int]:
+        """A terminal's instruction: a variable's column, or the next constant (a boolean
+        terminal's value fixed, a number's read from the tree)."""
         from gprl.search.interpreter import BOOL_TERMINALS, constant_value
 
+        if type(node) is Constant and CONSTANT_NAME not in self.variable_column:  # a number: most leaves
+            constant_positions.append(position)
+            fixed_values.append(0.0)
+            return (CONSTANT, position, len(constant_positions) - 1, 0, 0)
+        value = getattr(node, "value", None)
+        column = self.variable_column.get(value) if isinstance(value, str) else None
+        if column is None:
+            column = self.variable_column.get(node.name)
+        if column is not None:
+            return (VARIABLE, position, column, 0, 0)
+        if node.name in BOOL_TERMINALS:
+            constant_positions.append(-1)
+            fixed_values.append(BOOL_TERMINALS[node.name])
+        else:
+            constant_value(node, self.variable_column)  # refuses a terminal that is neither
+            constant_positions.append(position)
+            fixed_values.append(0.0)
+        return (CONSTANT, position, len(constant_positions) - 1, 0, 0)
+
+    def _work_out(self, tree: Sequence[Any]) -> _Shape:
+        single = self._single_program(tree)
+        if single is not None:
+            return single
         children = _children(tree)
         # Top down: where programs start and which program every node is in.
         program_of = [0] * len(tree)
@@ -277,21 +304,7 @@ class _ShapeCompiler:
             node = tree[position]
             target = instructions[program_of[position]]
             if node.arity == 0:
-                value = getattr(node, "value", None)
-                column = self.variable_column.get(value) if isinstance(value, str) else None
-                if column is None:
-                    column = self.variable_column.get(node.name)
-                if column is not None:
-                    target.append((VARIABLE, position, column, 0, 0))
-                    continue
-                if node.name in BOOL_TERMINALS:
-                    constant_positions.append(-1)
-                    fixed_values.append(BOOL_TERMINALS[node.name])
-                else:
-                    constant_value(node, self.variable_column)  # refuses a terminal that is neither
-                    constant_positions.append(position)
-                    fixed_values.append(0.0)
-                target.append((CONSTANT, position, len(constant_positions) - 1, 0, 0))
+                target.append(self._leaf(node, position, constant_positions, fixed_values))
             elif node.name in self.codes:
                 arguments = children[position]
                 target.append((self.codes[node.name], position, *arguments, *[0] * (3 - len(arguments))))
@@ -321,6 +334,57 @@ class _ShapeCompiler:
             external_program=np.asarray(external_program, dtype=np.int64),
             external_level=np.asarray(external_level, dtype=np.int64),
             external_name=np.asarray(external_name, dtype=np.int64),
+        )
+
+    def _single_program(self, tree: Sequence[Any]) -> _Shape | None:
+        """The shape of a tree the kernel computes whole (no external node: one program), in one
+        pass; None for a tree with an external node. The same tables as the general path
+        (instructions in reversed prefix order, arguments first to last), without its top-down
+        split into programs: a regression search works out some 400 new shapes a generation,
+        all of this kind.
+        """
+        codes = self.codes
+        instructions: list[int] = []  # five numbers an instruction (one array from a flat list: 4x faster)
+        add = instructions.extend
+        constant_positions: list[int] = []
+        fixed_values: list[float] = []
+        stack: list[int] = []
+        pop = stack.pop
+        for position in range(len(tree) - 1, -1, -1):
+            node = tree[position]
+            arity = node.arity
+            if arity == 0:
+                add(self._leaf(node, position, constant_positions, fixed_values))
+            else:
+                code = codes.get(node.name)
+                if code is None:
+                    return None  # an external node: programs of its own (_work_out)
+                if len(stack) < arity:
+                    _children(tree)  # raises the error that names the node
+                if arity == 2:
+                    first = pop()
+                    add((code, position, first, pop(), 0))
+                elif arity == 1:
+                    add((code, position, pop(), 0, 0))
+                else:
+                    arguments = [pop() for _ in range(arity)]
+                    add((code, position, *arguments, *[0] * (3 - arity)))
+            stack.append(position)
+        if len(stack) != 1:
+            _children(tree)  # raises the error that names the trouble
+        none = np.zeros(0, dtype=np.int64)
+        return _Shape(
+            code=np.fromiter(instructions, dtype=np.int64, count=len(instructions)).reshape(-1, 5),
+            constant_positions=np.asarray(constant_positions, dtype=np.int64),
+            fixed_values=np.asarray(fixed_values, dtype=np.float64),
+            program_start=np.zeros(1, dtype=np.int64),
+            program_stop=np.full(1, len(instructions) // 5, dtype=np.int64),
+            program_root=np.zeros(1, dtype=np.int64),
+            program_sink=np.full(1, -1, dtype=np.int64),
+            program_level=np.zeros(1, dtype=np.int64),
+            external_program=none,
+            external_level=none,
+            external_name=none,
         )
 
 

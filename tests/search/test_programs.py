@@ -219,3 +219,29 @@ def test_losses_added_in_the_kernel_equal_those_of_the_stored_outputs(absolute):
     np.testing.assert_allclose(totals[finite], reference[finite], rtol=1e-12)
     assert np.array_equal(finite, np.isfinite(outputs).all(axis=1))
     assert not finite.all() and finite.any()
+
+
+def test_a_tree_the_kernel_computes_whole_gets_the_tables_of_the_general_split():
+    import dataclasses
+
+    from gprl.search.program_compiler import _ShapeCompiler, exact_operations
+
+    primitive_set = default_primitive_set(VARIABLES)
+    for kernel_tanh in (True, False):  # without it, tanh is an external node: the general path
+        codes, _ = exact_operations(primitive_set.primitives, kernel_tanh=kernel_tanh)
+        one_pass, general = _ShapeCompiler(primitive_set, codes), _ShapeCompiler(primitive_set, codes)
+        general._single_program = lambda tree: None
+        rng = np.random.default_rng(3)
+        n_whole = 0
+        for _ in range(300):
+            tree = random_tree(primitive_set, rng)
+            fast = one_pass._single_program(tree)
+            if fast is None:
+                assert any(node.arity and node.name not in codes for node in tree)
+                continue
+            n_whole += 1
+            reference = general._work_out(tree)
+            for field in dataclasses.fields(reference):
+                expected, got = getattr(reference, field.name), getattr(fast, field.name)
+                assert got.dtype == expected.dtype and np.array_equal(got, expected), (field.name, str(tree))
+        assert n_whole > 50  # both paths are exercised
