@@ -160,7 +160,7 @@ def benchmark_section(directory: Path) -> str:
     _write_policies(directory, fronts, settings)
     lines += ["| figure | file |", "|---|---|"] + [f"| {title} | ![{title}]({directory.name}/{name}) |"
                                                   for title, name in figures if name] + [""]
-    lines += _numbers(benchmark, fronts, model, real, nn, zero, settings, directory)
+    lines += _numbers(benchmark, fronts, model, real, nn, zero, _floors(runs[0]), settings, directory)
     lines += _own_model_lines(directory, real)
     return "\n".join(lines)
 
@@ -277,6 +277,17 @@ def _zero_action(run: Path) -> dict[str, float]:
     return {row.start_states: -float(row.real_return) for row in table.itertuples()}
 
 
+def _floors(run: Path) -> dict[str, float]:
+    """Per start-state protocol, the penalty that starts already failed impose whatever the
+    policy does (the ``floor`` row of a run's ``reference_real.csv``), where there is one."""
+    path = run / "reference_real.csv"
+    if not path.is_file():
+        return {}
+    table = pd.read_csv(path)
+    floors = table[table["policy"].str.startswith("floor")]
+    return {row.start_states: -float(row.real_return) for row in floors.itertuples() if row.real_return < 0}
+
+
 def _nn_real(nn: dict[str, Any] | None) -> dict[str, float]:
     return {row["start_states"]: -float(row["real_return"]) for row in (nn or {}).get("real", [])}
 
@@ -365,8 +376,8 @@ def _settings_table(settings: ExperimentSettings, n_runs: int) -> str:
 
 
 def _numbers(benchmark: Any, fronts: pd.DataFrame, model: pd.DataFrame, real: pd.DataFrame,
-             nn: dict[str, Any] | None, zero: dict[str, float], settings: ExperimentSettings,
-             directory: Path) -> list[str]:
+             nn: dict[str, Any] | None, zero: dict[str, float], floors: dict[str, float],
+             settings: ExperimentSettings, directory: Path) -> list[str]:
     paper = benchmark.paper_numbers
     from_complexity = paper.get("gprl_from_complexity")
     rows = ["| quantity | gprl | paper |", "|---|---|---|"]
@@ -384,6 +395,9 @@ def _numbers(benchmark: Any, fronts: pd.DataFrame, model: pd.DataFrame, real: pd
         gprl = group[group["method"] == "GPRL"]
         sr = group[group["method"] == "SR"]
         rows.append(f"| real penalty, {protocol} starts: GPRL median (best level) | {gprl['median'].min():.4g} | — |")
+        if protocol in floors:
+            rows.append(f"| floor of the {protocol} starts: the penalty of those already failed, whatever the policy | "
+                        f"{floors[protocol]:.4g} | — |")
         if f"quality_penalty_{protocol}" in fronts.columns:
             other = squashed(fronts, f"quality_penalty_{protocol}")
             rows.append(f"| the same with γ = 0.05^(1/(T−1)), the paper's other reading | {other['median'].min():.4g} | — |")

@@ -212,3 +212,15 @@ def test_an_interrupted_pool_stops_its_searches_instead_of_waiting_for_them(tmp_
     import multiprocessing
 
     assert not multiprocessing.active_children()  # stopped and reaped: none is left running
+
+
+def test_the_floor_that_failed_start_states_impose_is_read_where_there_is_one(tmp_path):
+    from gprl.cli.report import _floors
+
+    (tmp_path / "reference_real.csv").write_text(
+        "policy,start_states,real_return,real_return_quality,success_rate\n"
+        "zero action,data,-30.8,-30.9,0.0\n"
+        "floor (no policy does better),data,-27.56,,\n"
+        "floor (no policy does better),initial,0.0,,\n")
+    assert _floors(tmp_path) == {"data": 27.56}  # no floor where no start has failed (mountain car, initial)
+    assert _floors(tmp_path / "missing") == {}
