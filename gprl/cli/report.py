@@ -395,12 +395,12 @@ def _numbers(benchmark: Any, fronts: pd.DataFrame, model: pd.DataFrame, real: pd
         gprl = group[group["method"] == "GPRL"]
         sr = group[group["method"] == "SR"]
         rows.append(f"| real penalty, {protocol} starts: GPRL median (best level) | {gprl['median'].min():.4g} | — |")
-        if protocol in floors:
-            rows.append(f"| floor of the {protocol} starts: the penalty of those already failed, whatever the policy | "
-                        f"{floors[protocol]:.4g} | — |")
         if f"quality_penalty_{protocol}" in fronts.columns:
             other = squashed(fronts, f"quality_penalty_{protocol}")
             rows.append(f"| the same with γ = 0.05^(1/(T−1)), the paper's other reading | {other['median'].min():.4g} | — |")
+        if protocol in floors:
+            rows.append(f"| floor of the {protocol} starts: the penalty of those already failed, whatever the policy | "
+                        f"{floors[protocol]:.4g} | — |")
         if len(sr):
             rows.append(f"| real penalty, {protocol} starts: SR (best entry) | {sr['median'].min():.4g} | — |")
         if protocol in _nn_real(nn):
@@ -436,27 +436,31 @@ def _baseline_lines(benchmark: Any, nn: dict[str, Any] | None) -> list[str]:
 
 
 def _levels_where_better(gprl: pd.DataFrame, sr: pd.DataFrame) -> str:
+    """The complexities (levels of either front) where GPRL's squashed median is below SR's, as ranges."""
     levels = sorted(set(gprl["complexity"]) | set(sr["complexity"]))
     better = []
     for level in levels:
         ours = gprl.loc[gprl["complexity"] <= level, "median"]
         theirs = sr.loc[sr["complexity"] <= level, "median"]
-        if len(ours) and len(theirs) and ours.iloc[-1] < theirs.iloc[-1]:
-            better.append(f"{level:g}")
-    return ", ".join(better) if better else "none"
+        better.append(bool(len(ours) and len(theirs) and ours.iloc[-1] < theirs.iloc[-1]))
+    return _as_ranges(levels, better)
 
 
 def _levels_at_most(gprl: pd.DataFrame, penalty: float) -> str:
     """The complexities whose squashed median is at most ``penalty``, runs of consecutive front
     levels as ranges (``5–29``): the paper's claim is "from complexity c on"."""
     levels = gprl.sort_values("complexity")
-    good = (levels["median"] <= penalty).tolist()
+    return _as_ranges(levels["complexity"].tolist(), (levels["median"] <= penalty).tolist())
+
+
+def _as_ranges(levels: Sequence[float], good: Sequence[bool]) -> str:
+    """Runs of consecutive ``good`` levels as ranges, ``"3–11, 25"``; ``"none"`` if no level is."""
     spans, start = [], None
-    for index, (level, ok) in enumerate(zip(levels["complexity"], good)):
+    for index, (level, ok) in enumerate(zip(levels, good)):
         if ok and start is None:
             start = level
         if start is not None and (not ok or index == len(good) - 1):
-            stop = level if ok else levels["complexity"].iloc[index - 1]
+            stop = level if ok else levels[index - 1]
             spans.append(f"{start:g}" if stop == start else f"{start:g}–{stop:g}")
             start = None
     return ", ".join(spans) if spans else "none"

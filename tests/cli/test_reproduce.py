@@ -126,6 +126,17 @@ def test_the_levels_where_gprl_matches_the_nn_policy_read_as_ranges_of_front_lev
     assert _levels_at_most(medians.assign(median=[1.0, 5.0, 1.0, 5.0, 5.0, 1.0]), 2.0) == "1, 5, 11"
 
 
+def test_the_levels_where_gprl_beats_sr_compare_squashed_fronts_at_every_level_of_either():
+    from gprl.cli.report import _levels_where_better
+
+    gprl = pd.DataFrame({"complexity": [1, 5, 9], "median": [30.0, 29.0, 28.0]})
+    sr = pd.DataFrame({"complexity": [1, 3, 7, 11], "median": [31.0, 28.5, 28.2, 27.5]})
+    # level 1: 30 < 31; 3: 30 vs 28.5; 5: 29 vs 28.5; 7: 29 vs 28.2; 9: 28 < 28.2; 11: 28 vs 27.5
+    assert _levels_where_better(gprl, sr) == "1, 9"
+    assert _levels_where_better(gprl, sr.assign(median=40.0)) == "1–11"
+    assert _levels_where_better(gprl, sr.assign(median=0.0)) == "none"
+
+
 def test_before_any_run_finishes_the_report_shows_the_trained_nn_policy_against_the_paper(tmp_path):
     from gprl.cli.report import benchmark_section
 
