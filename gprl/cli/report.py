@@ -66,6 +66,13 @@ DIFFERENCES = """## Where this reproduction differs from the paper, and why
   mutation copies per terminal mutation: the GA listing's N·r_a at Table 2's SR population of
   10,000 would be 10⁶ regressions per generation. Only one SR run per benchmark is made;
   the paper made ten.
+* **Whether the NN policy exploits the model.** The paper explains GPRL beating the NN policy on
+  the real plant by the net exploiting the model's errors. `benchmarks/model_exploitation.py`
+  scores every policy on the real plant from exactly the start states its model penalty was
+  computed on; the rows "real − model penalty on the training starts" give the model's error
+  as each policy meets it. Where the NN policy's is no larger than GPRL's, there is nothing
+  for simpler equations to gain, and the policy with the best model penalty stays the best
+  on the real plant: the measured reason where GPRL does not match the NN policy.
 """
 
 
@@ -413,12 +420,35 @@ def _numbers(benchmark: Any, fronts: pd.DataFrame, model: pd.DataFrame, real: pd
         if protocol in _nn_real(nn):
             rows.append(f"| complexities where GPRL's squashed median matches or beats the NN policy ({protocol}) | "
                         f"{_levels_at_most(gprl, _nn_real(nn)[protocol])} | — |")
+    rows += _exploitation_rows(directory, from_complexity or 11)
     timing = directory / "timing.json"
     if timing.is_file():
         seconds = json.loads(timing.read_text()).get(settings.scale)
         if seconds is not None:
             rows.append(f"| wall time of this experiment here | {seconds / 3600:.2f} h | — |")
     return [*rows, "", f"Policies of every run: [{directory.name}/policies.md]({directory.name}/policies.md).", ""]
+
+
+def _exploitation_rows(directory: Path, from_complexity: float) -> list[str]:
+    """Real minus model penalty of each method's policies on the very start states their model
+    returns were computed on (``benchmarks/model_exploitation.py`` writes the file): the model's
+    error as each policy meets it, the paper's explanation of GPRL beating the NN policy."""
+    path = directory / "model_exploitation.json"
+    if not path.is_file():
+        return []
+    record = json.loads(path.read_text(encoding="utf-8"))
+    policies = pd.DataFrame(record.get("policies", []), columns=["method", "complexity", "gap"])
+    run = str(record.get("run", "")).rsplit("/", 1)[-1] or "a run"
+    rows = []
+    for method in ("NN", "GPRL", "SR"):
+        chosen = policies[policies["method"] == method]
+        if method != "NN":
+            chosen = chosen[chosen["complexity"] >= from_complexity]
+        if len(chosen):
+            what = "NN policy" if method == "NN" else f"{method}, median from complexity {from_complexity:g}"
+            rows.append(f"| real − model penalty on the training starts of {run} (the model's error as the policy "
+                        f"meets it): {what} | {chosen['gap'].median():+.3g} | — |")
+    return rows
 
 
 def _baseline_lines(benchmark: Any, nn: dict[str, Any] | None) -> list[str]:

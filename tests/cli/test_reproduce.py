@@ -235,3 +235,19 @@ def test_the_floor_that_failed_start_states_impose_is_read_where_there_is_one(tm
         "floor (no policy does better),initial,0.0,,\n")
     assert _floors(tmp_path) == {"data": 27.56}  # no floor where no start has failed (mountain car, initial)
     assert _floors(tmp_path / "missing") == {}
+
+
+def test_the_model_error_each_policy_meets_is_reported_per_method_from_the_paper_complexity_on(tmp_path):
+    from gprl.cli.report import _exploitation_rows
+
+    assert _exploitation_rows(tmp_path, 13) == []  # not measured: no rows
+    policies = [{"method": "NN", "complexity": 2481, "gap": 0.07},
+                {"method": "GPRL", "complexity": 5, "gap": 5.0},  # below complexity 13: left out
+                {"method": "GPRL", "complexity": 13, "gap": 0.08}, {"method": "GPRL", "complexity": 20, "gap": 0.10},
+                {"method": "SR", "complexity": 15, "gap": -0.01}]
+    (tmp_path / "model_exploitation.json").write_text(json.dumps({"run": "cart-pole/run-seed0", "policies": policies}))
+    rows = _exploitation_rows(tmp_path, 13)
+    assert len(rows) == 3 and all("training starts of run-seed0" in row for row in rows)
+    assert rows[0].endswith("NN policy | +0.07 | — |")
+    assert rows[1].endswith("GPRL, median from complexity 13 | +0.09 | — |")
+    assert rows[2].endswith("SR, median from complexity 13 | -0.01 | — |")
