@@ -249,12 +249,12 @@ class _ShapeCompiler:
               ) -> tuple[int, int, int, int, int]:
         """A terminal's instruction: a variable's column, or the next constant (a boolean
         terminal's value fixed, a number's read from the tree)."""
-        from gprl.search.interpreter import BOOL_TERMINALS, constant_value
-
         if type(node) is Constant and CONSTANT_NAME not in self.variable_column:  # a number: most leaves
             constant_positions.append(position)
             fixed_values.append(0.0)
             return (CONSTANT, position, len(constant_positions) - 1, 0, 0)
+        from gprl.search.interpreter import BOOL_TERMINALS, constant_value
+
         value = getattr(node, "value", None)
         column = self.variable_column.get(value) if isinstance(value, str) else None
         if column is None:
