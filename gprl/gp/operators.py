@@ -200,11 +200,11 @@ class GaussianConstantMutation(Operator):
         draws = rng.normal(values, self.copy_sigmas(count) * np.abs(values),
                            size=(count, len(values)))
         copies = []
-        for row in draws:
-            copy = individual.copy(keep_fitness=False)
-            for (tree_index, position), value in zip(positions, row):
-                copy[tree_index][position] = Constant(value)
-            copies.append(copy)
+        for row in draws:  # each copy built in one pass: its constants new, every other node shared
+            values = iter(row.tolist())
+            copies.append(PolicyIndividual(
+                gp.PrimitiveTree([Constant(next(values)) if isinstance(node, Constant) else node for node in tree])
+                for tree in individual))
         return copies
 
     @staticmethod
