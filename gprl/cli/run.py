@@ -323,9 +323,14 @@ def world_model_options(
 ) -> dict[str, Any]:
     """Arguments for the world model ``name``: ``options`` (None values dropped), the reward
     source (learned where gprl knows no reward function for the data) unless ``options`` sets
-    it, and the progress setting, each only where the model class takes it."""
+    it, and the progress setting, each only where the model class takes it; then whatever the
+    class reads off the data itself (``options_from_data(data)``, a classmethod a model may
+    define: the true dynamics take the data's benchmark and physics parameters)."""
     benchmark = known_benchmark(data.benchmark)
     reward = "known" if benchmark is not None and benchmark.reward == "known" else "learned"
     wanted = {"reward": reward, "progress": progress, **{k: v for k, v in options.items() if v is not None}}
-    accepted = inspect.signature(model_class(name)).parameters
-    return {key: value for key, value in wanted.items() if key in accepted}
+    cls = model_class(name)
+    accepted = inspect.signature(cls).parameters
+    chosen = {key: value for key, value in wanted.items() if key in accepted}
+    from_data = getattr(cls, "options_from_data", None)
+    return {**(from_data(data) if callable(from_data) else {}), **chosen}

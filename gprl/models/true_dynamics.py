@@ -64,6 +64,30 @@ class TrueDynamicsModel:
         self.action_low = tuple(float(value) for value in self.physics.action_low)
         self.action_high = tuple(float(value) for value in self.physics.action_high)
 
+    @classmethod
+    def options_from_data(cls, transitions: Transitions) -> dict[str, Any]:
+        """The constructor arguments that make this model the plant ``transitions`` came from
+        (its benchmark and physics parameters): what ``gprl run --world-model true-dynamics``
+        and ``gprl fit`` pass.
+
+        Raises:
+            ValueError: the data name no gprl physics benchmark (a user's own plant has no true
+                dynamics here).
+        """
+        from gprl.envs.registry import get_benchmark  # never imports what a file names
+
+        try:
+            benchmark = None if transitions.benchmark is None else get_benchmark(transitions.benchmark)
+        except LookupError:
+            benchmark = None
+        if benchmark is None or benchmark.kind != "physics":
+            raise ValueError(
+                f"the true-dynamics model needs data from a gprl physics benchmark (mountain car, "
+                f"cart-pole); this data is from {transitions.benchmark or 'an unnamed plant'}. "
+                "Choose a learned world model (--world-model mlp)."
+            )
+        return {"benchmark": benchmark.id, **transitions.env_kwargs}
+
     def fit(self, transitions: Transitions | None = None, *args: Any, **kwargs: Any) -> TrueDynamicsModel:
         """Nothing to learn; checks that ``transitions`` (if given) have this benchmark's states."""
         if transitions is not None and tuple(transitions.state_names) != self.state_names:

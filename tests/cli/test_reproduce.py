@@ -251,3 +251,41 @@ def test_the_model_error_each_policy_meets_is_reported_per_method_from_the_paper
     assert rows[0].endswith("NN policy | +0.07 | — |")
     assert rows[1].endswith("GPRL, median from complexity 13 | +0.09 | — |")
     assert rows[2].endswith("SR, median from complexity 13 | -0.01 | — |")
+
+
+def test_on_the_true_dynamics_every_policy_meets_no_model_error_on_its_own_training_starts(tmp_path, monkeypatch):
+    """benchmarks/model_exploitation.py scores each policy on exactly the start states of its
+    model return: with the plant itself as the world model, real and model penalties agree."""
+    import importlib.util
+
+    from gprl.cli import reproduce as module
+
+    settings = module._settings
+    monkeypatch.setattr(module, "_settings",
+                        lambda benchmark, scale: settings(benchmark, scale).replace(world_model="true-dynamics"))
+    module.reproduce(["mountain-car"], scale="smoke", n_runs=1, out=tmp_path, progress=False)
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "model_exploitation.py"
+    spec = importlib.util.spec_from_file_location("model_exploitation", path)
+    exploitation = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(exploitation)
+    record = exploitation.score(tmp_path / "mountain-car")
+    methods = {row["method"] for row in record["policies"]}
+    assert {"NN", "GPRL", "SR"} <= methods
+    for row in record["policies"]:
+        assert abs(row["gap"]) < 1e-6, row
+
+
+def test_the_true_dynamics_take_the_data_s_plant_and_refuse_data_of_another():
+    import dataclasses
+
+    import pytest
+
+    from gprl.cli.run import world_model_options
+    from gprl.data import collect_transitions
+
+    data = collect_transitions("cart-pole", 50, seed=0, progress=False)
+    options = world_model_options("true-dynamics", data, {}, progress=False)
+    assert options["benchmark"] == "gprl/CartPole-v0" and options["force_scale"] == data.env_kwargs["force_scale"]
+    own = dataclasses.replace(data, benchmark=None, env_kwargs={})  # a user's plant: no physics to step
+    with pytest.raises(ValueError, match="--world-model mlp"):
+        world_model_options("true-dynamics", own, {}, progress=False)
