@@ -374,7 +374,7 @@ def _plot_real(directory: Path, real: pd.DataFrame, nn: dict[str, Any] | None,
 def _settings_table(settings: ExperimentSettings, n_runs: int) -> str:
     sizes = sr_settings(settings.benchmark, settings.scale)
     return "\n".join([
-        f"Scale `{settings.scale}`, {n_runs} finished GPRL runs (seeds from 0), world model `{settings.world_model}`, "
+        f"Scale `{settings.scale}`, {n_runs} finished GPRL run{'' if n_runs == 1 else 's'} (seeds from 0), world model `{settings.world_model}`, "
         f"start states `{settings.start_states}`.", "",
         "| Table 2 | population | generations | training states / samples |", "|---|---|---|---|",
         f"| GPRL | {settings.population_size:,} | {settings.n_generations:,} | {settings.n_start_states:,} |",
