@@ -97,24 +97,28 @@ def prepare_shared(settings: Any, shared: Path, *, progress: bool | None) -> Pat
 
     A committed model without its data (the Industrial Benchmark's 100,000 transitions are too
     large to commit) gets the data collected again with the same seed; the runs' stored
-    digests then check that they are the data the model was fitted on.
+    digests then check that they are the data the model was fitted on. Data are collected
+    with portable numerics (:mod:`gprl.data.portable`), so that a clone on another CPU
+    collects the same bits.
     """
     from gprl.cli.run import world_model_options
-    from gprl.data import collect_transitions
+    from gprl.data import Transitions
+    from gprl.data.portable import collect_portably
     from gprl.models import make
 
     if (shared / "model").is_dir() and (shared / "data.parquet").is_file():
         return shared
     if (shared / "model").is_dir() and (shared / "config.json").is_file():
         logger.info("%s: collecting the shared data again (seed %d)", settings.benchmark, settings.seed)
-        data = collect_transitions(settings.benchmark, settings.n_transitions, seed=settings.seed, progress=progress)
-        data.save(shared / "data.parquet")  # atomically
+        collect_portably(settings.benchmark, settings.n_transitions, seed=settings.seed,
+                         path=shared / "data.parquet", progress=progress)
         return shared
     staging = shared.with_name(shared.name + ".partial")
     shutil.rmtree(staging, ignore_errors=True)
     staging.mkdir(parents=True)
-    data = collect_transitions(settings.benchmark, settings.n_transitions, seed=settings.seed, progress=progress)
-    data.save(staging / "data.parquet")
+    collect_portably(settings.benchmark, settings.n_transitions, seed=settings.seed,
+                     path=staging / "data.parquet", progress=progress)
+    data = Transitions.load(staging / "data.parquet")
     options = world_model_options(settings.world_model, data, settings.model_options(), progress=progress)
     make(settings.world_model, **options).fit(data).save(staging / "model")
     write_json_atomically(staging / "config.json", settings.to_dict())

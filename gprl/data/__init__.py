@@ -8,7 +8,8 @@
 * :mod:`gprl.data.columns` and :mod:`gprl.data.benchmark_check`: tables from other tools
   (a :class:`ColumnLayout` selects their columns) and data checked against their benchmark;
 * :mod:`gprl.data.collect` and :mod:`gprl.data.protocols`: random-action data from a
-  benchmark, following the paper's protocols;
+  benchmark, following the paper's protocols; :mod:`gprl.data.portable` collects them with
+  the same bits on any x86 CPU (what a committed model needs when its data are collected again);
 * :mod:`gprl.data.start_states`: the one start-state sampler of the search and the
   evaluation.
 """
