@@ -29,6 +29,7 @@ import numpy as np
 import pandas as pd
 
 from gprl.atomic import write_text_atomically
+from gprl.cli.run_directory import run_finished
 from gprl.envs.registry import get_benchmark
 from gprl.search.checkpoint import read_checkpoint
 from gprl.settings import ExperimentSettings, sr_settings
@@ -177,7 +178,7 @@ def unfinished_lines(directory: Path, settings: ExperimentSettings) -> list[str]
     experiment is spread over several working sessions, and its report says where it stands."""
     sr_generations = sr_settings(settings.benchmark, settings.scale)["n_generations"]
     searches = [(run.name, run / "checkpoint.json", settings.n_generations)
-                for run in sorted(directory.glob("run-seed*")) if not (run / "front_real.csv").is_file()]
+                for run in sorted(directory.glob("run-seed*")) if not run_finished(run)]
     if not (directory / "baselines" / "sr_summary.json").is_file():
         searches += [(f"SR baseline, action `{path.stem}`", path, sr_generations)
                      for path in sorted((directory / "baselines" / "sr_checkpoints").glob("*.json"))

@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from gprl.atomic import write_json_atomically
+from gprl.cli.run_directory import run_finished
 from gprl.threads import THREAD_VARIABLES
 
 logger = logging.getLogger(__name__)
@@ -67,12 +68,12 @@ def reproduce(benchmarks: Sequence[str] = DEFAULT_BENCHMARKS, *, scale: str = "q
         try:
             shared = prepare_shared(settings, directory / "shared", progress=progress)
             seeds = list(range(n_runs))
-            todo = [seed for seed in seeds if not _finished(directory / f"run-seed{seed}")]
+            todo = [seed for seed in seeds if not run_finished(directory / f"run-seed{seed}")]
             logger.info("%s: %d of %d runs to do", benchmark.id, len(todo), n_runs)
             jobs = [(settings.replace(seed=seed).to_dict(), str(directory / f"run-seed{seed}"), str(shared))
                     for seed in todo]
             own = [(settings.replace(seed=seed).to_dict(), str(directory / f"own-model-seed{seed}"), None)
-                   for seed in seeds if vary_model and not _finished(directory / f"own-model-seed{seed}")]
+                   for seed in seeds if vary_model and not run_finished(directory / f"own-model-seed{seed}")]
             baselines = None if (directory / "baselines" / "sr_summary.json").is_file() else \
                 (_baselines_one, (settings.to_dict(), str(directory / "baselines"), str(shared)))
             if backend is None:
@@ -168,10 +169,6 @@ def schedule(runs: list[tuple[Any, Any]], baselines: tuple[Any, Any] | None,
     if workers == 1 or not runs:
         return [*runs, baselines]
     return [runs[0], baselines, *runs[1:]]
-
-
-def _finished(directory: Path) -> bool:
-    return (directory / "front_real.csv").is_file() and (directory / "history.csv").is_file()
 
 
 def _run_one(job: tuple[dict[str, Any], str, str | None]) -> str:

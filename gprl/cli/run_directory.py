@@ -7,6 +7,7 @@
   that differs from ``config.json`` (other than how long to run) is refused by name, and so
   are ``--data``/``--model`` files whose contents differ from the ones the run was started
   on (SHA-256 in ``OUT/inputs.json``).
+* :func:`run_finished` -- whether a run wrote all its results.
 """
 
 from __future__ import annotations
@@ -21,11 +22,20 @@ from typing import Any
 
 from gprl.atomic import write_json_atomically
 
-__all__ = ["RunLock", "check_resume", "content_digest", "record_inputs"]
+__all__ = ["RunLock", "check_resume", "content_digest", "record_inputs", "run_finished"]
 
 LOCK_FILE = ".gprl-run.lock"
 INPUTS_FILE = "inputs.json"
 RESUME_MAY_CHANGE = ("n_generations", "max_seconds")
+#: What ``gprl run`` writes after its search, in order: a run killed before the last has to be
+#: resumed (from its final checkpoint that only evaluates the front again).
+RESULT_FILES = ("history.csv", "front_history.csv", "front.json", "front_real.csv", "zero_action_real.csv",
+                "reference_real.csv")
+
+
+def run_finished(directory: Path) -> bool:
+    """Whether the run in ``directory`` wrote every one of its :data:`RESULT_FILES`."""
+    return all((Path(directory) / name).is_file() for name in RESULT_FILES)
 
 
 class RunLock:

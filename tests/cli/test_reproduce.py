@@ -55,6 +55,15 @@ def test_reproduce_runs_everything_and_a_killed_run_resumes_to_the_same_results(
     assert "NN policy baseline" not in capsys.readouterr().out  # finished baselines are not trained again
     assert json.loads((directory / "timing.json").read_text())["smoke"] > 0
 
+    # killed while it evaluated the reference policies (front_real.csv written, the rest not):
+    # not finished, so resumed, and only the evaluation runs again
+    references = pd.read_csv(directory / "run-seed1" / "reference_real.csv")
+    for name in ("zero_action_real.csv", "reference_real.csv"):
+        (directory / "run-seed1" / name).unlink()
+    assert main(arguments) == 0
+    pd.testing.assert_frame_equal(pd.read_csv(directory / "run-seed1" / "reference_real.csv"), references)
+    assert (directory / "run-seed1" / "front.json").read_text() == front
+
     # a fresh clone of committed paper-scale results: the shared data and model, the unfinished
     # run's settings, input digests and checkpoint, but not the run's own copies of data and model
     for name in ("front.json", "front_real.csv", "history.csv", "zero_action_real.csv", "data.parquet"):
