@@ -29,6 +29,9 @@ CONFIG_FORMAT_VERSION = 1  # of config.json
 __all__ = ["GENERIC", "SCALES", "ExperimentSettings", "experiment_settings", "sr_settings"]
 
 
+EVALUATION_SEED_OFFSET = 1_000_003  # default evaluation start states are never the search's
+
+
 @dataclass(frozen=True)
 class ExperimentSettings:
     """One GPRL experiment: data, world model, search and evaluation.
@@ -54,6 +57,9 @@ class ExperimentSettings:
             for the IB); None for the default (data statistics for history models only).
         constant_probability: chance that a new random float leaf is a constant; None: uniform.
         n_eval_start_states: real episodes scoring each front entry.
+        eval_seed: seeds those real start states; None for ``seed`` + 1,000,003, never a search's
+            own. ``gprl reproduce`` gives all runs of an experiment the shared seed's, so that
+            every run and both baselines are scored on the same held-out starts.
         checkpoint_every: generations between checkpoints.
         max_seconds: also stop the search after this wall time of one invocation (a resumed run
             gets it afresh); None for no limit.
@@ -78,6 +84,7 @@ class ExperimentSettings:
     normalize_inputs: str | None = None
     constant_probability: float | None = None
     n_eval_start_states: int = 1000
+    eval_seed: int | None = None
     checkpoint_every: int = 5
     max_seconds: float | None = None
 
@@ -111,6 +118,10 @@ class ExperimentSettings:
         if values.get("hidden_sizes") is not None:
             values["hidden_sizes"] = tuple(values["hidden_sizes"])
         return cls(benchmark=values.pop("benchmark")).replace(**values)
+
+    def evaluation_seed(self) -> int:
+        """The seed of the real-plant start states (see ``eval_seed``)."""
+        return self.seed + EVALUATION_SEED_OFFSET if self.eval_seed is None else self.eval_seed
 
     def model_options(self) -> dict[str, Any]:
         """Constructor arguments of the world model that this experiment sets."""

@@ -85,7 +85,7 @@ def run(arguments: argparse.Namespace) -> int:
         name: getattr(arguments, name)
         for name in ("world_model", "population_size", "n_generations", "n_start_states", "start_states",
                      "horizon", "gamma", "quality", "local_search", "n_mutation_copies", "normalize_inputs",
-                     "constant_probability", "n_eval_start_states", "max_seconds")
+                     "constant_probability", "n_eval_start_states", "eval_seed", "max_seconds")
         if getattr(arguments, name) is not None
     }
     settings = settings.replace(**overrides)

@@ -118,6 +118,9 @@ def _add_run(commands: argparse._SubParsersAction, handlers: object) -> None:
     run.add_argument("--normalize-inputs", default=None, metavar="HOW", help="what policies read: 'data' (training statistics; the default for the IB), 'none', or the benchmark's named constants ('paper' for the IB)")
     run.add_argument("--constant-probability", type=float, default=None, help="chance that a new random leaf is a constant (default: uniform over the terminals)")
     run.add_argument("--n-eval-start-states", type=int, default=None, help="real episodes scoring each front entry")
+    run.add_argument("--eval-seed", type=int, default=None,
+                     help="seed of the real start states (default: --seed + 1,000,003); give runs of several seeds "
+                          "the same one to score them on the same starts")
     run.add_argument("--max-seconds", type=float, default=None, help="stop the search after this many seconds of this invocation (a resumed run gets them afresh; the checkpoint keeps the total)")
     _add_data_columns(run, "--data", benchmark=False)
     _add_backend(run, "each generation's rollouts on Ray actors; the same front as local")

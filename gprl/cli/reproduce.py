@@ -70,9 +70,11 @@ def reproduce(benchmarks: Sequence[str] = DEFAULT_BENCHMARKS, *, scale: str = "q
             seeds = list(range(n_runs))
             todo = [seed for seed in seeds if not run_finished(directory / f"run-seed{seed}")]
             logger.info("%s: %d of %d runs to do", benchmark.id, len(todo), n_runs)
-            jobs = [(settings.replace(seed=seed).to_dict(), str(directory / f"run-seed{seed}"), str(shared))
+            # every run is scored on the real starts of the shared seed, as the baselines are
+            evaluated = settings.replace(eval_seed=settings.evaluation_seed())
+            jobs = [(evaluated.replace(seed=seed).to_dict(), str(directory / f"run-seed{seed}"), str(shared))
                     for seed in todo]
-            own = [(settings.replace(seed=seed).to_dict(), str(directory / f"own-model-seed{seed}"), None)
+            own = [(evaluated.replace(seed=seed).to_dict(), str(directory / f"own-model-seed{seed}"), None)
                    for seed in seeds if vary_model and not run_finished(directory / f"own-model-seed{seed}")]
             baselines = None if (directory / "baselines" / "sr_summary.json").is_file() else \
                 (_baselines_one, (settings.to_dict(), str(directory / "baselines"), str(shared)))

@@ -49,7 +49,6 @@ from gprl.settings import ExperimentSettings
 
 logger = logging.getLogger(__name__)
 
-EVALUATION_SEED_OFFSET = 1_000_003  # evaluation start states are never the search's
 PAPER_QUALITY = 0.05  # the paper's q: real returns are also reported under γ = q^{1/(T−1)}
 
 
@@ -182,7 +181,7 @@ def reference_scores(front: ParetoFront, benchmark: Any, settings: ExperimentSet
         physics = benchmark.make_physics(**(data.env_kwargs or {}))
         for protocol in benchmark.evaluation_protocols:
             floor = return_floor(benchmark, physics, protocol=protocol, n=n_eval, transitions=data,
-                                 seed=settings.seed + EVALUATION_SEED_OFFSET,
+                                 seed=settings.evaluation_seed(),
                                  horizon=settings.horizon or physics.horizon, gamma=gamma)
             if floor is not None:
                 table.loc[len(table)] = {"real_return": floor, "success_rate": float("nan"), "start_states": protocol,
@@ -204,7 +203,7 @@ def real_scores(
                 n_start_states=n_eval,
                 start_states=protocol,
                 transitions=data,
-                seed=settings.seed + EVALUATION_SEED_OFFSET,
+                seed=settings.evaluation_seed(),
                 horizon=settings.horizon,
                 gamma=gamma,
                 env_kwargs=data.env_kwargs if benchmark.kind == "physics" else None,
@@ -223,10 +222,11 @@ def _resume_settings(directory: Path, settings: ExperimentSettings, data_path: s
     if not path.is_file():
         raise FileNotFoundError(f"--resume: {directory} holds no config.json; is it a run directory?")
     saved = ExperimentSettings.from_dict(json.loads(path.read_text(encoding="utf-8")), source=str(path))
-    # Only how long to run may change on resume; everything else must match the original.
+    # Only how long to run and where to evaluate may change on resume; the rest must match the original.
     check_resume(directory, settings.to_dict(), saved.to_dict(), data_path=None if data_path is None else Path(data_path),
                  model_path=None if model_path is None else Path(model_path))
-    return saved.replace(n_generations=max(saved.n_generations, settings.n_generations), max_seconds=settings.max_seconds)
+    return saved.replace(n_generations=max(saved.n_generations, settings.n_generations), max_seconds=settings.max_seconds,
+                         eval_seed=saved.eval_seed if settings.eval_seed is None else settings.eval_seed)
 
 
 def _data(

@@ -26,7 +26,7 @@ __all__ = ["RunLock", "check_resume", "content_digest", "record_inputs", "run_fi
 
 LOCK_FILE = ".gprl-run.lock"
 INPUTS_FILE = "inputs.json"
-RESUME_MAY_CHANGE = ("n_generations", "max_seconds")
+RESUME_MAY_CHANGE = ("n_generations", "max_seconds", "eval_seed")
 #: What ``gprl run`` writes after its search, in order: a run killed before the last has to be
 #: resumed (from its final checkpoint that only evaluates the front again).
 RESULT_FILES = ("history.csv", "front_history.csv", "front.json", "front_real.csv", "zero_action_real.csv",
@@ -127,7 +127,7 @@ def check_resume(directory: Path, requested: dict[str, Any], saved: dict[str, An
         if requested.get(name) != saved.get(name):
             raise ValueError(
                 f"--resume: {directory} holds a run with {name}={saved.get(name)!r}, but {requested.get(name)!r} was "
-                f"asked for; resume with the original settings (only --n-generations and --max-seconds may change) "
+                f"asked for; resume with the original settings (only --n-generations, --max-seconds and --eval-seed may change) "
                 "or start a new run with another --out.")
     inputs_file = directory / INPUTS_FILE
     stored = json.loads(inputs_file.read_text(encoding="utf-8")) if inputs_file.is_file() else {}

@@ -36,6 +36,9 @@ def test_reproduce_runs_everything_and_a_killed_run_resumes_to_the_same_results(
     assert own != shared  # ... on their own models
     front = (directory / "run-seed1" / "front.json").read_text()
     real = pd.read_csv(directory / "real_fronts.csv")
+    # all runs are scored on the same real starts (the bang-bang controller's returns show it)
+    references = [pd.read_csv(directory / run / "reference_real.csv") for run in ("run-seed0", "run-seed1")]
+    pd.testing.assert_frame_equal(*references)
 
     # "kill" run 1 after its last checkpoint: its results are gone, the checkpoint is there
     for name in ("front.json", "front_real.csv", "history.csv", "zero_action_real.csv"):

@@ -65,6 +65,18 @@ def test_resume_refuses_other_settings_and_other_inputs(finished, tmp_path, caps
     assert main([*RUN, "--out", str(run), "--resume", "--n-generations", "3"]) == 0  # how long may change
 
 
+def test_resume_may_score_the_front_on_other_real_starts_and_keeps_that_choice(finished, tmp_path) -> None:
+    run = copy_of(finished, tmp_path)
+    zero = (run / "zero_action_real.csv").read_text()
+    assert main([*RUN, "--out", str(run), "--resume", "--eval-seed", "7"]) == 0
+    assert json.loads((run / "config.json").read_text())["eval_seed"] == 7
+    assert (run / "zero_action_real.csv").read_text() != zero  # other starts, other returns
+    moved = (run / "zero_action_real.csv").read_text()
+    assert main([*RUN, "--out", str(run), "--resume"]) == 0  # no --eval-seed: the stored one
+    assert (run / "zero_action_real.csv").read_text() == moved
+    assert (run / "front.json").read_text() == (finished / "front.json").read_text()
+
+
 def _edit_checkpoint(run: Path, change, *, reseal: bool) -> None:
     path = run / "checkpoint.json"
     state = json.loads(path.read_text())
