@@ -47,10 +47,15 @@ DIFFERENCES = """## Where this reproduction differs from the paper, and why
   Compare shapes and orderings, not third digits.
 * **CPB's data start states.** 86 % of our CPB data rows have already failed; the paper's
   generator is a random walk we reconstructed. Failed starts keep their penalty whatever the
-  policy does. Every CPB run prints the resulting floor ("floor (no policy does better)"):
-  27.37 at γ = 0.97, above the paper's 27.1 for its NN. So the paper's own data cannot have
-  had that many failed states. Its initial-state numbers (`initial` starts) are the cleaner
-  comparison.
+  policy does. Every CPB run prints the resulting floor ("floor (no policy does better)"; the
+  row "floor of the data starts" of the cart-pole section): 27.37 at γ = 0.97 on the quick scale's held-out
+  starts, 27.56 on the paper scale's, above the paper's 27.1 for its NN. So the paper's own
+  data cannot have had that many failed states. Its initial-state numbers (`initial` starts)
+  are the cleaner comparison.
+* **Real start states.** Every run of an experiment and both baselines are scored on the same
+  held-out real start states (the shared seed's), so the real numbers compare policies, not
+  start states: on cart-pole's data starts the floor alone moved by 0.45 between two seeds'
+  own draws of 1,000 starts, more than the gaps between the methods.
 * **The discount.** The paper states γ = 0.985 (MC) and 0.97 (CPB), and also γ = q^{1/(T−1)} with
   q = 0.05 (0.98506 and 0.97019). Searches use the stated values. Real returns are also recorded
   under the formula's (`real_return_quality` in `front_real.csv`).
