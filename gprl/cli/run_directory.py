@@ -28,14 +28,22 @@ LOCK_FILE = ".gprl-run.lock"
 INPUTS_FILE = "inputs.json"
 RESUME_MAY_CHANGE = ("n_generations", "max_seconds", "eval_seed")
 #: What ``gprl run`` writes after its search, in order: a run killed before the last has to be
-#: resumed (from its final checkpoint that only evaluates the front again).
+#: resumed (from its final checkpoint, which only evaluates the front again).
 RESULT_FILES = ("history.csv", "front_history.csv", "front.json", "front_real.csv", "zero_action_real.csv",
                 "reference_real.csv")
+#: Written by every gprl that had ``gprl run`` (the reference tables came later).
+_ALWAYS_WRITTEN = ("history.csv", "front.json", "front_real.csv")
 
 
 def run_finished(directory: Path) -> bool:
-    """Whether the run in ``directory`` wrote every one of its :data:`RESULT_FILES`."""
-    return all((Path(directory) / name).is_file() for name in RESULT_FILES)
+    """Whether the run in ``directory`` wrote all its :data:`RESULT_FILES`: a run that lacks some
+    of the later ones but keeps its checkpoint was killed while it evaluated, and resumes; one
+    without a checkpoint either is from a gprl before those files (committed results keep no
+    checkpoint) and is as finished as it can be."""
+    directory = Path(directory)
+    if not all((directory / name).is_file() for name in _ALWAYS_WRITTEN):
+        return False
+    return all((directory / name).is_file() for name in RESULT_FILES) or not (directory / "checkpoint.json").is_file()
 
 
 class RunLock:

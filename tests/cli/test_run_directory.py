@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from gprl.cli.main import main
+from gprl.cli.run_directory import run_finished
 from gprl.search.checkpoint import checksum, restore_generator
 
 RUN = ["run", "mountain-car", "--scale", "smoke", "--no-progress"]
@@ -75,6 +76,17 @@ def test_resume_may_score_the_front_on_other_real_starts_and_keeps_that_choice(f
     assert main([*RUN, "--out", str(run), "--resume"]) == 0  # no --eval-seed: the stored one
     assert (run / "zero_action_real.csv").read_text() == moved
     assert (run / "front.json").read_text() == (finished / "front.json").read_text()
+
+
+def test_a_run_is_finished_once_it_wrote_its_results_or_when_it_cannot_resume(finished, tmp_path) -> None:
+    run = copy_of(finished, tmp_path)
+    assert run_finished(run)
+    (run / "reference_real.csv").unlink()  # killed while it evaluated the references
+    assert not run_finished(run)
+    (run / "checkpoint.json").unlink()  # committed results of a gprl before reference tables
+    assert run_finished(run)
+    (run / "front_real.csv").unlink()
+    assert not run_finished(run)
 
 
 def _edit_checkpoint(run: Path, change, *, reseal: bool) -> None:
