@@ -156,7 +156,8 @@ def benchmark_section(directory: Path) -> str:
     nn = json.loads((baselines / "nn_policy.json").read_text()) if (baselines / "nn_policy.json").is_file() else None
     fronts = pd.concat([_front(run).assign(seed=int(run.name.removeprefix("run-seed"))) for run in runs],
                        ignore_index=True) if runs else pd.DataFrame()
-    lines = [f"## {benchmark.id}", "", _settings_table(settings, len(runs)), "", *unfinished_lines(directory, settings)]
+    lines = [f"## {benchmark.id}", "", _settings_table(settings, len(runs)), "", *_mixed_starts_lines(runs, settings),
+             *unfinished_lines(directory, settings)]
     if fronts.empty:
         return "\n".join([*lines, "No finished run yet.", "", *_baseline_lines(benchmark, nn)])
     model = squashed(fronts, "model_penalty")
@@ -176,6 +177,19 @@ def benchmark_section(directory: Path) -> str:
     lines += _numbers(benchmark, fronts, model, real, nn, zero, _floors(runs[0]), settings, directory)
     lines += _own_model_lines(directory, real)
     return "\n".join(lines)
+
+
+def _mixed_starts_lines(runs: Sequence[Path], settings: ExperimentSettings) -> list[str]:
+    """A warning where runs were scored on other real start states than the baselines (runs made
+    before every run of an experiment got the shared seed's)."""
+    own = [run.name for run in runs if (run / "config.json").is_file() and ExperimentSettings.from_dict(
+        json.loads((run / "config.json").read_text()), source=str(run / "config.json")).evaluation_seed()
+        != settings.evaluation_seed()]
+    if not own:
+        return []
+    return [f"{len(own)} of these runs ({', '.join(own)}) were scored on their own seeds' real start states, not on "
+            "the shared ones of the baselines (they were made before gprl scored every run on the same starts), "
+            "so their real medians mix start states; the model numbers are unaffected.", ""]
 
 
 def unfinished_lines(directory: Path, settings: ExperimentSettings) -> list[str]:

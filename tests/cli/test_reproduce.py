@@ -237,6 +237,21 @@ def test_an_interrupted_pool_stops_its_searches_instead_of_waiting_for_them(tmp_
     assert not multiprocessing.active_children()  # stopped and reaped: none is left running
 
 
+def test_the_report_warns_where_runs_were_scored_on_their_own_real_starts(tmp_path):
+    from gprl.cli.report import _mixed_starts_lines
+
+    shared = ExperimentSettings(benchmark="gprl/CartPole-v0", seed=0)
+    runs = []
+    for seed, eval_seed in ((0, None), (1, None), (2, shared.evaluation_seed())):
+        run = tmp_path / f"run-seed{seed}"
+        run.mkdir()
+        (run / "config.json").write_text(json.dumps(shared.replace(seed=seed, eval_seed=eval_seed).to_dict()))
+        runs.append(run)
+    lines = _mixed_starts_lines(runs, shared)
+    assert lines[0].startswith("1 of these runs (run-seed1) were scored on their own seeds' real start states")
+    assert _mixed_starts_lines([runs[0], runs[2]], shared) == []
+
+
 def test_the_floor_that_failed_start_states_impose_is_read_where_there_is_one(tmp_path):
     from gprl.cli.report import _floors
 
