@@ -48,10 +48,10 @@ DIFFERENCES = """## Where this reproduction differs from the paper, and why
 * **CPB's data start states.** 86 % of our CPB data rows have already failed; the paper's
   generator is a random walk we reconstructed. Failed starts keep their penalty whatever the
   policy does. Every CPB run prints the resulting floor ("floor (no policy does better)"; the
-  row "floor of the data starts" of the cart-pole section): 27.37 at γ = 0.97 on the quick scale's held-out
-  starts, 27.56 on the paper scale's, above the paper's 27.1 for its NN. So the paper's own
-  data cannot have had that many failed states. Its initial-state numbers (`initial` starts)
-  are the cleaner comparison.
+  row "floor of the data starts" of the cart-pole section): 27.56 at γ = 0.97 on the held-out
+  starts of both scales, above the paper's 27.1 for its NN. So the paper's own data cannot
+  have had that many failed states. Its initial-state numbers (`initial` starts) are the
+  cleaner comparison.
 * **Real start states.** Every run of an experiment and both baselines are scored on the same
   held-out real start states (the shared seed's), so the real numbers compare policies, not
   start states: on cart-pole's data starts the floor alone moved by 0.45 between two seeds'
