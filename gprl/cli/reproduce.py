@@ -82,6 +82,8 @@ def reproduce(benchmarks: Sequence[str] = DEFAULT_BENCHMARKS, *, scale: str = "q
                 _map(schedule([(_run_one, job) for job in jobs + own], baselines, workers), workers)
             else:
                 _map_on_backend(backend, jobs, own, shared)
+            rescore_on_shared_starts([directory / f"run-seed{seed}" for seed in seeds], evaluated, shared,
+                                     progress=progress)
             run_baselines(settings, directory / "baselines", shared, progress=progress)  # a no-op once done
         finally:  # an invocation that failed or was interrupted (Ctrl-C) spent its time on the experiment too
             if directory.is_dir():
@@ -171,6 +173,35 @@ def schedule(runs: list[tuple[Any, Any]], baselines: tuple[Any, Any] | None,
     if workers == 1 or not runs:
         return [*runs, baselines]
     return [runs[0], baselines, *runs[1:]]
+
+
+def rescore_on_shared_starts(runs: Sequence[Path], settings: Any, shared: Path, *, progress: bool | None) -> list[Path]:
+    """Score again, on the real start states of ``settings.evaluation_seed()``, the finished runs
+    that were scored on others (made before every run got the shared seed's); the search and
+    its front are kept. Returns the runs scored again."""
+    from gprl.cli.run import write_real_tables
+    from gprl.cli.run_directory import RunLock
+    from gprl.data import Transitions
+    from gprl.envs.registry import get_benchmark
+    from gprl.front import load_front
+    from gprl.settings import ExperimentSettings
+
+    rescored = []
+    for run in runs:
+        config = run / "config.json"
+        if not run_finished(run) or not config.is_file():
+            continue
+        saved = ExperimentSettings.from_dict(json.loads(config.read_text(encoding="utf-8")), source=str(config))
+        if saved.evaluation_seed() == settings.evaluation_seed():
+            continue
+        logger.info("%s: scoring the front again on the shared real start states", run)
+        moved = saved.replace(eval_seed=settings.evaluation_seed())
+        with RunLock(run):
+            write_real_tables(run, load_front(run / "front.json"), get_benchmark(saved.benchmark), moved,
+                              Transitions.load(shared / "data.parquet", benchmark=saved.benchmark), progress=progress)
+            write_json_atomically(config, moved.to_dict())
+        rescored.append(run)
+    return rescored
 
 
 def _run_one(job: tuple[dict[str, Any], str, str | None]) -> str:

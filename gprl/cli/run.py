@@ -154,6 +154,15 @@ def _run_locked(settings: ExperimentSettings, directory: Path, benchmark: Any, s
     search.front_history_.to_csv(directory / "front_history.csv", index=False)
     front = search.pareto_front_
     front.save(directory / "front.json")
+    scores, zero, references = write_real_tables(directory, front, benchmark, settings, data, progress=progress)
+    return RunResult(directory, scores, search.history_, time.perf_counter() - started, zero, references, benchmark)
+
+
+def write_real_tables(directory: Path, front: ParetoFront, benchmark: Any, settings: ExperimentSettings,
+                      data: Transitions, *, progress: bool | None) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
+    """Score ``front`` and the reference policies on the real task, from the start states of
+    ``settings.evaluation_seed()``, into ``front_real.csv``, ``zero_action_real.csv`` and
+    ``reference_real.csv`` (in that order; the last one written marks a finished run)."""
     # Real returns use the search's own discount (the benchmark's, --gamma's or --quality's).
     options = {"n_eval": settings.n_eval_start_states, "data": data, "progress": progress,
                "gamma": front.fitness_info["gamma"]}
@@ -166,7 +175,7 @@ def _run_locked(settings: ExperimentSettings, directory: Path, benchmark: Any, s
     zero = references[references["policy"] == "zero action"].drop(columns="policy")
     zero.to_csv(directory / "zero_action_real.csv", index=False)
     references.to_csv(directory / "reference_real.csv", index=False)
-    return RunResult(directory, scores, search.history_, time.perf_counter() - started, zero, references, benchmark)
+    return scores, zero, references
 
 
 def reference_scores(front: ParetoFront, benchmark: Any, settings: ExperimentSettings, *, n_eval: int,

@@ -84,6 +84,18 @@ def test_reproduce_runs_everything_and_a_killed_run_resumes_to_the_same_results(
     assert (directory / "shared" / "data.parquet").read_bytes() == data
     assert (directory / "run-seed1" / "front.json").read_text() == front
 
+    # results of a gprl that scored each run on its own seed's real starts, committed without
+    # checkpoints: scored again on the shared ones, the search kept
+    config = json.loads((directory / "run-seed1" / "config.json").read_text())
+    (directory / "run-seed1" / "config.json").write_text(json.dumps({**config, "eval_seed": None}))
+    (directory / "run-seed1" / "checkpoint.json").unlink()
+    (directory / "run-seed1" / "reference_real.csv").write_text("policy,start_states,real_return\n")
+    assert main(arguments) == 0
+    pd.testing.assert_frame_equal(*[pd.read_csv(directory / run / "reference_real.csv")
+                                    for run in ("run-seed0", "run-seed1")])
+    assert json.loads((directory / "run-seed1" / "config.json").read_text())["eval_seed"] == config["eval_seed"]
+    assert (directory / "run-seed1" / "front.json").read_text() == front
+
     assert "## Where this reproduction differs from the paper" in report
     # a later reproduction of another benchmark keeps this one in the report
     from gprl.cli.report import write_report
