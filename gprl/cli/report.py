@@ -29,6 +29,7 @@ import numpy as np
 import pandas as pd
 
 from gprl.atomic import write_text_atomically
+from gprl.cli.report_figures import nn_real, plot_model, plot_real, plot_sr
 from gprl.cli.run_directory import run_finished
 from gprl.envs.registry import get_benchmark
 from gprl.search.checkpoint import read_checkpoint
@@ -169,8 +170,8 @@ def benchmark_section(directory: Path) -> str:
         real = pd.concat([real, sr], ignore_index=True)
     real.to_csv(directory / "real_fronts.csv", index=False)
     zero = _zero_action(runs[0])
-    figures = [_plot_model(directory, model, nn), _plot_sr(directory, baselines),
-               _plot_real(directory, real, nn, zero)]
+    figures = [plot_model(directory, model, nn), plot_sr(directory, baselines),
+               plot_real(directory, real, nn, zero)]
     _write_policies(directory, fronts, settings)
     lines += ["| figure | file |", "|---|---|"] + [f"| {title} | ![{title}]({directory.name}/{name}) |"
                                                   for title, name in figures if name] + [""]
@@ -315,81 +316,6 @@ def _floors(run: Path) -> dict[str, float]:
     return {row.start_states: -float(row.real_return) for row in floors.itertuples() if row.real_return < 0}
 
 
-def _nn_real(nn: dict[str, Any] | None) -> dict[str, float]:
-    return {row["start_states"]: -float(row["real_return"]) for row in (nn or {}).get("real", [])}
-
-
-# ---------------------------------------------------------------------- figures
-def _axes(title: str, ylabel: str) -> tuple[Any, Any]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    figure, axes = plt.subplots(figsize=(6.4, 4.0))
-    axes.set_title(title)
-    axes.set_xlabel("complexity")
-    axes.set_ylabel(ylabel)
-    axes.grid(alpha=0.3)
-    return figure, axes
-
-
-def _save(figure: Any, path: Path) -> None:
-    import matplotlib.pyplot as plt
-
-    figure.tight_layout()
-    figure.savefig(path, dpi=110)
-    plt.close(figure)
-
-
-def _plot_model(directory: Path, model: pd.DataFrame, nn: dict[str, Any] | None) -> tuple[str, str]:
-    figure, axes = _axes("Pareto fronts on the world model (GPRL)", "model penalty")
-    axes.step(model["complexity"], model["median"], where="post", label="GPRL median")
-    axes.fill_between(model["complexity"], model["min"], model["max"], step="post", alpha=0.25, label="min-max")
-    if nn is not None:
-        axes.axhline(-nn["model_return"], linestyle="--", color="black", label="NN policy")
-    axes.legend()
-    _save(figure, directory / "fig_model_fronts.png")
-    return "model fronts (Fig. 3)", "fig_model_fronts.png"
-
-
-def _plot_sr(directory: Path, baselines: Path) -> tuple[str, str | None]:
-    path = baselines / "sr_regression.csv"
-    if not path.is_file():
-        return "SR regression error (Fig. 4)", None
-    table = pd.read_csv(path)
-    figure, axes = _axes("Symbolic regression of the NN policy", "regression error (RMSE)")
-    for action, group in table.groupby("action"):
-        axes.step(group["complexity"], group["error"], where="post", label=str(action))
-    axes.legend()
-    _save(figure, directory / "fig_sr_regression.png")
-    return "SR regression error (Fig. 4)", "fig_sr_regression.png"
-
-
-def _plot_real(directory: Path, real: pd.DataFrame, nn: dict[str, Any] | None,
-               zero: dict[str, float]) -> tuple[str, str]:
-    import matplotlib.pyplot as plt
-
-    protocols = list(dict.fromkeys(real["start_states"]))
-    figure, axes_list = plt.subplots(1, len(protocols), figsize=(6.4 * len(protocols), 4.0), squeeze=False)
-    for axes, protocol in zip(axes_list[0], protocols):
-        for method, group in real[real["start_states"] == protocol].groupby("method"):
-            axes.step(group["complexity"], group["median"], where="post", label=f"{method} median")
-            if method == "GPRL":
-                axes.fill_between(group["complexity"], group["min"], group["max"], step="post", alpha=0.25)
-        if protocol in _nn_real(nn):
-            axes.axhline(_nn_real(nn)[protocol], linestyle="--", color="black", label="NN policy")
-        if protocol in zero:
-            axes.axhline(zero[protocol], linestyle=":", color="grey", label="zero action")
-        axes.set_title(f"squashed real-plant fronts, {protocol} start states")
-        axes.set_xlabel("complexity")
-        axes.set_ylabel("real penalty")
-        axes.grid(alpha=0.3)
-        axes.legend()
-    _save(figure, directory / "fig_real_fronts.png")
-    return "squashed real-plant fronts (Fig. 5)", "fig_real_fronts.png"
-
-
 # ---------------------------------------------------------------------- tables and text
 def _settings_table(settings: ExperimentSettings, n_runs: int) -> str:
     sizes = sr_settings(settings.benchmark, settings.scale)
@@ -430,16 +356,16 @@ def _numbers(benchmark: Any, fronts: pd.DataFrame, model: pd.DataFrame, real: pd
                         f"{floors[protocol]:.4g} | — |")
         if len(sr):
             rows.append(f"| real penalty, {protocol} starts: SR (best entry) | {sr['median'].min():.4g} | — |")
-        if protocol in _nn_real(nn):
-            rows.append(f"| real penalty, {protocol} starts: NN policy | {_nn_real(nn)[protocol]:.4g} | — |")
+        if protocol in nn_real(nn):
+            rows.append(f"| real penalty, {protocol} starts: NN policy | {nn_real(nn)[protocol]:.4g} | — |")
         if protocol in zero:
             rows.append(f"| real penalty, {protocol} starts: zero action | {zero[protocol]:.4g} | — |")
         if protocol in zero and len(sr):
             better = _levels_where_better(gprl, sr)
             rows.append(f"| complexities where GPRL's squashed median beats SR ({protocol}) | {better} | — |")
-        if protocol in _nn_real(nn):
+        if protocol in nn_real(nn):
             rows.append(f"| complexities where GPRL's squashed median matches or beats the NN policy ({protocol}) | "
-                        f"{_levels_at_most(gprl, _nn_real(nn)[protocol])} | — |")
+                        f"{_levels_at_most(gprl, nn_real(nn)[protocol])} | — |")
     rows += _exploitation_rows(directory, from_complexity or 11)
     timing = directory / "timing.json"
     if timing.is_file():
@@ -481,7 +407,7 @@ def _baseline_lines(benchmark: Any, nn: dict[str, Any] | None) -> list[str]:
             f"| NN policy, model penalty | {-nn['model_return']:.4g} | {paper.get('nn_policy_penalty', '—')} |",
             f"| NN policy, complexity of its equation | {nn['complexity']:g} | {paper.get('nn_policy_complexity', '—')} |"]
     rows += [f"| real penalty, {protocol} starts: NN policy | {penalty:.4g} | — |"
-             for protocol, penalty in _nn_real(nn).items()]
+             for protocol, penalty in nn_real(nn).items()]
     return [*rows, ""]
 
 
