@@ -98,20 +98,31 @@ def diverse_policies(normalization: Any, *, n_starts: int, horizon: int, n_grow:
     return policies
 
 
-def model_costs(model: Any, policies: Sequence[Any], windows: np.ndarray, horizon: int) -> np.ndarray:
-    """Mean cost per step (−mean reward) of each policy on a history model from start ``windows`` (n, H, 6)."""
+def model_costs(model: Any, policies: Sequence[Any], windows: np.ndarray, horizon: int, *,
+                max_rows: int = 8192) -> np.ndarray:
+    """Mean cost per step (−mean reward) of each policy on a history model from start ``windows`` (n, H, 6).
+
+    The policies are rolled out side by side, each on its own copy of the starts, so the model
+    takes one step for all of them (up to ``max_rows`` rows a step) instead of one per policy.
+    """
     costs = np.empty(len(policies))
     start = _rollout_states(model, windows)
+    n_starts = len(start)
     width = int(np.prod(np.shape(windows)[1:]))  # the window part of a state: what policies read
-    for index, policy in enumerate(policies):
-        states, total = start.clone(), torch.zeros(len(start), dtype=torch.float64)
+    per_batch = max(1, max_rows // max(n_starts, 1))
+    for first in range(0, len(policies), per_batch):
+        batch = policies[first:first + per_batch]
+        states = start.repeat(len(batch), *([1] * (start.dim() - 1)))
+        total = torch.zeros(len(states), dtype=torch.float64)
         for _ in range(horizon):
-            actions = np.asarray(policy(states.reshape(len(states), -1)[:, :width].double().numpy()), dtype=np.float64)
-            actions = torch.as_tensor(actions.reshape(len(states), -1), dtype=torch.float32)
+            inputs = states.reshape(len(states), -1)[:, :width].double().numpy()
+            actions = np.concatenate([
+                np.asarray(policy(inputs[k * n_starts:(k + 1) * n_starts]), dtype=np.float64).reshape(n_starts, -1)
+                for k, policy in enumerate(batch)])
             with torch.no_grad():
-                states, rewards, _ = model.step(states, actions)
+                states, rewards, _ = model.step(states, torch.as_tensor(actions, dtype=torch.float32))
             total += rewards.double()
-        costs[index] = float(-(total / horizon).mean())
+        costs[first:first + len(batch)] = -(total / horizon).reshape(len(batch), n_starts).mean(dim=1).numpy()
     return costs
 
 

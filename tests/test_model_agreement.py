@@ -40,6 +40,15 @@ def test_model_costs_are_mean_costs_per_step_of_each_policy():
     np.testing.assert_allclose(costs, [115.0, 100.0])
 
 
+def test_policies_rolled_out_side_by_side_cost_what_each_costs_alone():
+    windows = np.random.default_rng(0).normal(size=(4, 3, 6))
+    policies = [lambda inputs, k=k: np.tanh(k * inputs[:, :3] + inputs[:, 6:9]) for k in range(5)]
+    alone = [model_costs(ActionCostModel(), [policy], windows, horizon=4)[0] for policy in policies]
+    for max_rows in (8, 4096):  # two policies a batch (and a last one alone), or all at once
+        np.testing.assert_allclose(model_costs(ActionCostModel(), policies, windows, horizon=4, max_rows=max_rows),
+                                   alone, rtol=1e-6)
+
+
 def test_the_policy_set_holds_every_kind_and_is_reproducible():
     first = diverse_policies(NORMALIZATION, n_starts=2, horizon=4, n_grow=5, history=3)
     second = diverse_policies(NORMALIZATION, n_starts=2, horizon=4, n_grow=5, history=3)
