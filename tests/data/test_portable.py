@@ -1,26 +1,38 @@
-"""Portable-numerics collection: same data as in-process here, numpy's dispatch really off."""
+"""Portable-numerics collection: the same data on every CPU, numpy's dispatch really off."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import platform
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
-from gprl.data import Transitions, collect_transitions
+from gprl.data import Transitions
 from gprl.data.portable import PORTABLE_NUMERICS, collect_portably
 
 
-@pytest.mark.parametrize("benchmark, n", [("industrial-benchmark", 1500), ("cart-pole", 300)])
-def test_portable_collection_equals_in_process_collection_here(tmp_path, benchmark, n):
+# sha256 of the float64 values of collect_portably(benchmark, n, seed=3), recorded on an AMD EPYC
+# with AVX-512, where the in-process IB data differ from these. The paper's shared IB data were
+# collected the same way on an EPYC without AVX-512; their digest (3076b70f..., in
+# results/paper/industrial-benchmark/run-seed0/inputs.json) was met on both machines.
+PORTABLE_DIGESTS = {
+    ("industrial-benchmark", 1500): "343aaf8f55ce275f",
+    ("cart-pole", 300): "6be02025ee3b7358",
+}
+
+
+@pytest.mark.parametrize("benchmark, n", sorted(PORTABLE_DIGESTS))
+def test_portable_collection_gives_the_same_data_on_every_cpu(tmp_path, benchmark, n):
     path = collect_portably(benchmark, n, seed=3, path=tmp_path / "data.parquet", progress=False)
 
-    portable = Transitions.load(path)
-    in_process = collect_transitions(benchmark, n, seed=3, progress=False)
-    assert portable == in_process
+    values = np.ascontiguousarray(Transitions.load(path).frame.to_numpy(dtype=np.float64))
+    assert hashlib.sha256(values.tobytes()).hexdigest()[:16] == PORTABLE_DIGESTS[benchmark, n]
+    assert len(values) == n
 
 
 @pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"), reason="numpy's x86 dispatch targets")
