@@ -47,7 +47,7 @@ def imitation_sets(runs: list[Path], n_samples: int) -> list[tuple[str, np.ndarr
 
     sets = []
     for directory in runs:
-        settings = ExperimentSettings.from_dict(json.loads((directory / "config.json").read_text()))
+        settings = ExperimentSettings.read(directory)
         policy = NeuralPolicy.from_dict(json.loads((directory / "nn_policy.json").read_text())["policy"])
         data, model = Transitions.load(directory / "data.parquet"), load_model(directory / "model")
         run = SearchRun(GPRL(**settings.search_options(), progress=False), model, data, None)

@@ -16,8 +16,10 @@ data because gprl cannot sample its start distribution. ``gprl run BENCHMARK --s
 from __future__ import annotations
 
 import dataclasses
+import json
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from gprl.envs.registry import Benchmark, get_benchmark
@@ -25,6 +27,7 @@ from gprl.versions import check_format_version
 
 SCALES = ("smoke", "quick", "paper")
 CONFIG_FORMAT_VERSION = 1  # of config.json
+MAX_CONFIG_BYTES = 1 << 20  # a config.json is a few hundred bytes; bound what a file may make us read
 
 __all__ = ["GENERIC", "SCALES", "ExperimentSettings", "experiment_settings", "sr_settings"]
 
@@ -118,6 +121,26 @@ class ExperimentSettings:
         if values.get("hidden_sizes") is not None:
             values["hidden_sizes"] = tuple(values["hidden_sizes"])
         return cls(benchmark=values.pop("benchmark")).replace(**values)
+
+    @classmethod
+    def read(cls, path: str | Path) -> ExperimentSettings:
+        """The settings in a run directory's ``config.json`` (or the file ``path`` itself).
+
+        Raises:
+            FileNotFoundError: no such file.
+            ValueError: the file is too large, not JSON, or not settings; the message names it.
+        """
+        path = Path(path)
+        if path.is_dir():
+            path = path / "config.json"
+        if path.stat().st_size > MAX_CONFIG_BYTES:
+            raise ValueError(f"{path}: {path.stat().st_size} bytes is too large for run settings "
+                             f"(at most {MAX_CONFIG_BYTES}).")
+        try:
+            values = json.loads(path.read_text(encoding="utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError) as error:
+            raise ValueError(f"{path}: not valid JSON settings ({error}).") from error
+        return cls.from_dict(values, source=str(path))
 
     def evaluation_seed(self) -> int:
         """The seed of the real-plant start states (see ``eval_seed``)."""

@@ -114,7 +114,7 @@ def _run_settings(directory: Path) -> ExperimentSettings:
     if missing:
         raise FileNotFoundError(f"{directory} is not a gprl run directory: it lacks {', '.join(missing)} "
                                 "(make one with gprl run BENCHMARK --out DIR).")
-    return ExperimentSettings.from_dict(json.loads(config.read_text(encoding="utf-8")), source=str(config))
+    return ExperimentSettings.read(config)
 
 
 def run_sr_baseline(directory: str | Path, *, population_size: int | None = None, n_generations: int | None = None,

@@ -150,7 +150,7 @@ def _method_tables(directories: Sequence[Path]) -> list[str]:
 def benchmark_section(directory: Path) -> str:
     """One benchmark's tables, figures and Markdown section."""
     config = _settings_file(directory)
-    settings = ExperimentSettings.from_dict(json.loads(config.read_text()), source=str(config))
+    settings = ExperimentSettings.read(config)
     benchmark = get_benchmark(settings.benchmark)
     runs = sorted(path for path in directory.glob("run-seed*") if (path / "front_real.csv").is_file())
     baselines = directory / "baselines"
@@ -183,9 +183,8 @@ def benchmark_section(directory: Path) -> str:
 def _mixed_starts_lines(runs: Sequence[Path], settings: ExperimentSettings) -> list[str]:
     """A warning where runs were scored on other real start states than the baselines (runs made
     before every run of an experiment got the shared seed's)."""
-    own = [run.name for run in runs if (run / "config.json").is_file() and ExperimentSettings.from_dict(
-        json.loads((run / "config.json").read_text()), source=str(run / "config.json")).evaluation_seed()
-        != settings.evaluation_seed()]
+    own = [run.name for run in runs if (run / "config.json").is_file()
+           and ExperimentSettings.read(run).evaluation_seed() != settings.evaluation_seed()]
     if not own:
         return []
     return [f"{len(own)} of these runs ({', '.join(own)}) were scored on their own seeds' real start states, not on "

@@ -191,7 +191,7 @@ def rescore_on_shared_starts(runs: Sequence[Path], settings: Any, shared: Path, 
         config = run / "config.json"
         if not run_finished(run) or not config.is_file():
             continue
-        saved = ExperimentSettings.from_dict(json.loads(config.read_text(encoding="utf-8")), source=str(config))
+        saved = ExperimentSettings.read(config)
         if saved.evaluation_seed() == settings.evaluation_seed():
             continue
         logger.info("%s: scoring the front again on the shared real start states", run)

@@ -25,7 +25,6 @@ loses nothing and ``--resume`` continues the search from its last checkpoint::
 from __future__ import annotations
 
 import inspect
-import json
 import logging
 import time
 from collections.abc import Mapping
@@ -230,7 +229,7 @@ def _resume_settings(directory: Path, settings: ExperimentSettings, data_path: s
     path = directory / "config.json"
     if not path.is_file():
         raise FileNotFoundError(f"--resume: {directory} holds no config.json; is it a run directory?")
-    saved = ExperimentSettings.from_dict(json.loads(path.read_text(encoding="utf-8")), source=str(path))
+    saved = ExperimentSettings.read(path)
     # Only how long to run and where to evaluate may change on resume; the rest must match the original.
     check_resume(directory, settings.to_dict(), saved.to_dict(), data_path=None if data_path is None else Path(data_path),
                  model_path=None if model_path is None else Path(model_path))
