@@ -88,8 +88,14 @@ def _shorten(text: str, limit: int = 80) -> str:
 class _Parser:
     """Recursive descent over the token list; every method returns (sympy value, is_boolean)."""
 
-    def __init__(self, text: str, variables: Sequence[str], division_epsilon: float) -> None:
+    def __init__(self, text: str, variables: Sequence[str], division_epsilon: float, *,
+                 whole_sums: bool = False) -> None:
         self.text = text
+        # Build each sum (product) in one sympy.Add (Mul) instead of term by term: O(n log n)
+        # rather than O(n^2) for the hundreds of terms of a network's equivalent equation. The
+        # expression is the same but for the float rounding of like terms' coefficients, which
+        # sympy then adds in another order; so only counting nodes uses it.
+        self.whole_sums = whole_sums
         self.variables = {name: variable_symbol(name) for name in variables}
         self.variable_list = tuple(variables)
         self.divide = protected_division(division_epsilon)
@@ -233,26 +239,37 @@ class _Parser:
 
     def sum(self) -> tuple[Any, bool]:
         value, is_boolean = self.term()
+        terms: list[Any] = []
         while self.peek().kind == "operator" and self.peek().text in "+-":
             operator = self.advance().text
             self.counts[operator] += 1
+            if not terms:
+                terms.append(self.as_number(value, is_boolean))
             right, right_is_boolean = self.term()
-            left = self.as_number(value, is_boolean)
             right = self.as_number(right, right_is_boolean)
-            value, is_boolean = (left + right if operator == "+" else left - right), False
-        return value, is_boolean
+            if self.whole_sums:
+                terms.append(right if operator == "+" else -right)
+            else:  # term by term, as written
+                terms = [terms[0] + right if operator == "+" else terms[0] - right]
+        return (sympy.Add(*terms), False) if terms else (value, is_boolean)
 
     def term(self) -> tuple[Any, bool]:
         value, is_boolean = self.unary()
+        factors: list[Any] = []
         while self.peek().kind == "operator" and self.peek().text in "*/":
             operator = self.advance().text
             self.counts[operator] += 1
+            if not factors:
+                factors.append(self.as_number(value, is_boolean))
             right, right_is_boolean = self.unary()
-            left = self.as_number(value, is_boolean)
             right = self.as_number(right, right_is_boolean)
-            value = left * right if operator == "*" else self.divide(left, right)
-            is_boolean = False
-        return value, is_boolean
+            if operator == "*":
+                factors = [*factors, right] if self.whole_sums else [factors[0] * right]
+            else:
+                factors = [self.divide(sympy.Mul(*factors), right)]
+        if not factors:
+            return value, is_boolean
+        return (factors[0] if len(factors) == 1 else sympy.Mul(*factors)), False
 
     def unary(self) -> tuple[Any, bool]:
         token = self.peek()
@@ -399,7 +416,7 @@ def node_counts(
     Raises:
         ValueError, TypeError: as :func:`parse_expression`.
     """
-    parser = _checked_parser(text, variables, division_epsilon)
+    parser = _checked_parser(text, variables, division_epsilon, whole_sums=True)
     _parse(parser)
     return parser.counts
 
@@ -411,7 +428,8 @@ def _parse(parser: _Parser) -> sympy.Expr:
         raise ValueError(f"invalid expression {_shorten(parser.text)!r}: too deeply nested to parse.") from None
 
 
-def _checked_parser(text: str, variables: Sequence[str], division_epsilon: float) -> _Parser:
+def _checked_parser(text: str, variables: Sequence[str], division_epsilon: float, *,
+                    whole_sums: bool = False) -> _Parser:
     """A parser of ``text`` once the text's length and the variable names are checked."""
     if not isinstance(text, str):
         raise TypeError(f"an expression must be a string, got {type(text).__name__}: {text!r}.")
@@ -423,5 +441,5 @@ def _checked_parser(text: str, variables: Sequence[str], division_epsilon: float
                 f"variable name {name!r} cannot appear in an expression: names are identifiers "
                 f"that are not keywords or one of {', '.join(sorted(RESERVED_WORDS))}."
             )
-    return _Parser(text, variables, division_epsilon)
+    return _Parser(text, variables, division_epsilon, whole_sums=whole_sums)
 

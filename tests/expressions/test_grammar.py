@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import random
 import re
 
 import pytest
@@ -14,6 +15,7 @@ from gprl.expressions import (
     pdiv,
     variable_symbol,
 )
+from gprl.expressions.grammar import DEFAULT_DIVISION_EPSILON, _checked_parser, _parse, node_counts
 
 VARIABLES = ("theta", "theta_dot", "rho")
 THETA, THETA_DOT, RHO = (variable_symbol(name) for name in VARIABLES)
@@ -109,3 +111,31 @@ def test_parser_refuses_non_strings_and_bad_variable_names():
 def test_parser_refuses_very_deep_nesting_with_a_clear_error():
     with pytest.raises(ValueError, match="nested deeper than"):
         parse("(" * 500 + "theta" + ")" * 500)
+
+
+def _random_text(rng: random.Random, depth: int) -> str:
+    """A random front-format expression: long sums and products, unary minus, calls."""
+    if depth == 0 or rng.random() < 0.2:
+        return rng.choice(["2", "0", "0.5", "-2", "1e16", "1.5e-3", *VARIABLES])
+    kind = rng.random()
+    if kind < 0.6:
+        operators = "+-" if kind < 0.35 else "*/"
+        parts = [_random_text(rng, depth - 1)]
+        for _ in range(rng.randint(1, 5)):
+            parts += [rng.choice(operators), _random_text(rng, depth - 1)]
+        return " ".join(parts)
+    if kind < 0.7:
+        return f"-({_random_text(rng, depth - 1)})"
+    if kind < 0.85:
+        return f"{rng.choice(['tanh', 'abs'])}({_random_text(rng, depth - 1)})"
+    return f"if({_random_text(rng, depth - 1)} > {_random_text(rng, depth - 1)}, theta, {_random_text(rng, depth - 1)})"
+
+
+def test_node_counts_built_sum_by_sum_equal_the_counts_of_the_text_parsed_term_by_term():
+    rng = random.Random(0)
+    network_like = " + ".join(f"{rng.uniform(-1, 1)!r}*{rng.choice(VARIABLES)}" for _ in range(300))
+    for text in [network_like, f"-({network_like}) - 1e16*rho + rho + 1e16*rho",
+                 *(_random_text(rng, 4) for _ in range(300))]:
+        as_written = _checked_parser(text, VARIABLES, DEFAULT_DIVISION_EPSILON)
+        _parse(as_written)
+        assert node_counts(text, VARIABLES) == as_written.counts, text
