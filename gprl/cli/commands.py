@@ -110,6 +110,8 @@ def evaluate(arguments: argparse.Namespace) -> int:
     from gprl.cli.data_options import check_data_options_apply, load_options
 
     check_data_options_apply(arguments)
+    if arguments.front.is_dir():
+        return _evaluate_run_directory(arguments)
     front = gprl.load_front(arguments.front)
     if arguments.out is not None and arguments.out.resolve() == arguments.front.resolve():
         raise ValueError(f"-o {arguments.out} is the front itself; write the scores to another file.")
@@ -240,6 +242,34 @@ def _backend(arguments: argparse.Namespace) -> object:
     from gprl.distributed import resolve_backend
 
     return resolve_backend(arguments.backend, address=arguments.address)
+
+
+RUN_DIRECTORY_FIXES = ("env", "n_start_states", "start_states", "data", "horizon", "gamma", "seed")
+
+
+def _evaluate_run_directory(arguments: argparse.Namespace) -> int:
+    """``gprl evaluate RUN_DIR``: the run's front now (its checkpoint's while unfinished),
+    scored as ``gprl run`` scores it (:mod:`gprl.cli.unfinished`)."""
+    from gprl.cli.references import reference_lines
+    from gprl.cli.unfinished import run_front, score_run_front
+
+    directory = arguments.front
+    fixed = [name for name in RUN_DIRECTORY_FIXES if getattr(arguments, name) is not None]
+    if fixed:
+        flags = ", ".join("--" + name.replace("_", "-") for name in fixed)
+        raise ValueError(f"{flags}: a run directory is scored on its own task, data and evaluation start states "
+                         f"(its config.json); to score on others, pass its front.json instead of {directory}.")
+    if arguments.out is not None and arguments.out.resolve().is_relative_to(directory.resolve()):
+        raise ValueError(f"-o {arguments.out} is inside the run directory, which this never writes; choose another path.")
+    current = run_front(directory)
+    scores, references = score_run_front(current, progress=_progress(arguments))
+    print(current.heading(directory))
+    print(scores.to_string(index=False, float_format=lambda value: f"{value:.4g}"))
+    print("For reference, real returns on the same start states:")
+    print("\n".join(reference_lines(references, get_benchmark(current.settings.benchmark))))
+    if arguments.out:
+        scores.to_csv(arguments.out, index=False)
+    return 0
 
 
 def _progress(arguments: argparse.Namespace) -> bool | None:

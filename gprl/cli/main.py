@@ -129,8 +129,9 @@ def _add_run(commands: argparse._SubParsersAction, handlers: object) -> None:
 
 
 def _add_evaluate(commands: argparse._SubParsersAction, handlers: object) -> None:
-    evaluate = commands.add_parser("evaluate", help="score a front.json on the real task")
-    evaluate.add_argument("front", type=Path, help="a front.json (gprl-front/1)")
+    evaluate = commands.add_parser("evaluate", help="score a front.json, or a run's front so far, on the real task")
+    evaluate.add_argument("front", type=Path, help="a front.json (gprl-front/1), or a run directory: its front "
+                          "(its latest checkpoint's while the run goes on) scored as gprl run scores it")
     evaluate.add_argument("--env", default=None, help="the task to score on (default: the front's benchmark; " + BENCHMARK_HELP + ")")
     evaluate.add_argument("--n-start-states", type=int, default=None, help=f"episodes per entry (default: {_default('gprl.evaluation:evaluate', 'n_start_states')})")
     evaluate.add_argument("--start-states", choices=("initial", "data"), default=None, help=f"the start distribution or states from --data (default: {_default('gprl.evaluation:evaluate', 'start_states')})")
