@@ -251,7 +251,7 @@ def _evaluate_run_directory(arguments: argparse.Namespace) -> int:
     """``gprl evaluate RUN_DIR``: the run's front now (its checkpoint's while unfinished),
     scored as ``gprl run`` scores it (:mod:`gprl.cli.unfinished`)."""
     from gprl.cli.references import reference_lines
-    from gprl.cli.unfinished import run_front, score_run_front
+    from gprl.cli.unfinished import baseline_lines, run_front, score_run_front
 
     directory = arguments.front
     fixed = [name for name in RUN_DIRECTORY_FIXES if getattr(arguments, name) is not None]
@@ -266,7 +266,8 @@ def _evaluate_run_directory(arguments: argparse.Namespace) -> int:
     print(current.heading(directory))
     print(scores.to_string(index=False, float_format=lambda value: f"{value:.4g}"))
     print("For reference, real returns on the same start states:")
-    print("\n".join(reference_lines(references, get_benchmark(current.settings.benchmark))))
+    print("\n".join([*reference_lines(references, get_benchmark(current.settings.benchmark)),
+                     *baseline_lines(directory, current.settings)]))
     if arguments.out:
         scores.to_csv(arguments.out, index=False)
     return 0

@@ -14,6 +14,7 @@ the checkpoint is parsed, never unpickled.
 
 from __future__ import annotations
 
+import json
 import shutil
 import tempfile
 from dataclasses import dataclass
@@ -25,7 +26,9 @@ import pandas as pd
 from gprl.front import ParetoFront, load_front
 from gprl.settings import ExperimentSettings
 
-__all__ = ["RunFront", "run_front", "score_run_front"]
+__all__ = ["RunFront", "baseline_lines", "run_front", "score_run_front"]
+
+MAX_BASELINE_BYTES = 64 << 20  # an IB nn_policy.json is ~0.25 MB; bound what a file may make us read
 
 
 @dataclass(frozen=True)
@@ -99,3 +102,33 @@ def score_run_front(current: RunFront, *, progress: bool | None) -> tuple[pd.Dat
                "gamma": current.front.fitness_info["gamma"]}
     scores = real_scores(current.front, benchmark, current.settings, **options)
     return scores, reference_scores(current.front, benchmark, current.settings, **options)
+
+
+def baseline_lines(directory: Path, settings: ExperimentSettings) -> list[str]:
+    """The real scores of the experiment's baselines beside the run (``gprl reproduce``'s
+    ``baselines/``), where they were scored on the run's own real start states."""
+    baselines = directory.parent / "baselines"
+    if not (baselines / "config.json").is_file():
+        return []
+    if ExperimentSettings.read(baselines).evaluation_seed() != settings.evaluation_seed():
+        return ["  (the baselines beside this run were scored on other real start states; not compared)"]
+    lines = []
+    nn, sr = _record(baselines / "nn_policy.json"), _record(baselines / "sr_summary.json")
+    if nn is not None:
+        real = ", ".join(f"{row['real_return']:.4g} ({row['start_states']} starts)" for row in nn.get("real", []))
+        lines.append(f"  NN policy baseline: {real} (model {nn['model_return']:.4g}, complexity {nn['complexity']})")
+    if sr is not None:
+        best = ", ".join(f"{value:.4g} ({protocol} starts)" for protocol, value in sr.get("best_real", {}).items())
+        lines.append(f"  symbolic regression baseline, best of its front: {best}")
+    return lines
+
+
+def _record(path: Path) -> dict[str, Any] | None:
+    if not path.is_file():
+        return None
+    if path.stat().st_size > MAX_BASELINE_BYTES:
+        raise ValueError(f"{path}: {path.stat().st_size} bytes is too large for a baseline record.")
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise ValueError(f"{path}: not a readable baseline record ({error}).") from error

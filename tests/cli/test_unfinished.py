@@ -45,6 +45,27 @@ def test_the_checkpoints_front_is_the_front_the_run_ends_with_and_scores_the_sam
     assert sorted(path.name for path in unfinished.iterdir()) == before  # nothing written in the run
 
 
+def test_the_experiments_baselines_are_listed_where_they_were_scored_on_the_runs_starts(finished_run, tmp_path,
+                                                                                        capsys):
+    run = tmp_path / "run-seed0"
+    shutil.copytree(finished_run, run)
+    baselines = tmp_path / "baselines"
+    baselines.mkdir()
+    shutil.copy(run / "config.json", baselines / "config.json")
+    record = {"model_return": -30.5, "complexity": 1681, "real": [{"start_states": "data", "real_return": -29.25}]}
+    (baselines / "nn_policy.json").write_text(json.dumps(record))
+    (baselines / "sr_summary.json").write_text(json.dumps({"best_real": {"initial": -31.5}}))
+    assert main(["evaluate", str(run), "--no-progress"]) == 0
+    printed = capsys.readouterr().out
+    assert "NN policy baseline: -29.25 (data starts) (model -30.5, complexity 1681)" in printed
+    assert "symbolic regression baseline, best of its front: -31.5 (initial starts)" in printed
+    config = json.loads((baselines / "config.json").read_text())
+    (baselines / "config.json").write_text(json.dumps({**config, "eval_seed": 5}))
+    assert main(["evaluate", str(run), "--no-progress"]) == 0
+    printed = capsys.readouterr().out
+    assert "scored on other real start states; not compared" in printed and "NN policy baseline" not in printed
+
+
 def test_a_run_directory_is_scored_on_its_own_settings_only(finished_run, capsys):
     assert main(["evaluate", str(finished_run), "--seed", "4"]) == 2
     assert "--seed: a run directory is scored on its own" in capsys.readouterr().err
