@@ -198,10 +198,13 @@ def unfinished_lines(directory: Path, settings: ExperimentSettings) -> list[str]
     sr_generations = sr_settings(settings.benchmark, settings.scale)["n_generations"]
     searches = [(run.name, run / "checkpoint.json", settings.n_generations)
                 for run in sorted(directory.glob("run-seed*")) if not run_finished(run)]
-    if not (directory / "baselines" / "sr_summary.json").is_file():
-        searches += [(f"SR baseline, action `{path.stem}`", path, sr_generations)
-                     for path in sorted((directory / "baselines" / "sr_checkpoints").glob("*.json"))
-                     if not path.name.endswith(".cache.json")]
+    checkpoints = directory / "baselines" / "sr_checkpoints"
+    if not (directory / "baselines" / "sr_summary.json").is_file() and checkpoints.is_dir():
+        # one search per action, one after the other: those not begun yet are listed too
+        names = get_benchmark(settings.benchmark).action_names or ()
+        begun = sorted(path.stem for path in checkpoints.glob("*.json") if not path.name.endswith(".cache.json"))
+        searches += [(f"SR baseline, action `{name}`", checkpoints / f"{name}.json", sr_generations)
+                     for name in [*names, *(name for name in begun if name not in names)]]
     rows = []
     for name, path, n_generations in searches:
         if not path.is_file():

@@ -195,6 +195,23 @@ def test_an_unfinished_search_reports_its_time_left_at_the_pace_of_its_last_gene
     assert row == "| run-seed0 | 200 of 1,000 | 28.9 (complexity 65) | 2.0 h | 2.0 h |"
 
 
+def test_the_ibs_sr_searches_not_begun_yet_are_listed_beside_the_one_under_way(tmp_path, monkeypatch):
+    from gprl.cli import report
+
+    settings = ExperimentSettings.read(Path(__file__).parents[2] / "results/paper/industrial-benchmark/shared")
+    checkpoints = tmp_path / "baselines" / "sr_checkpoints"
+    checkpoints.mkdir(parents=True)
+    (checkpoints / "delta_v.json").write_text("{}")
+    (checkpoints / "delta_v.cache.json").write_text("{}")
+    state = {"generation": 100, "seconds_elapsed": 1800.0,
+             "records": [{"seconds": 12.0, "best_fitness": -0.33, "best_complexity": 85.0}] * 20}
+    monkeypatch.setattr(report, "read_checkpoint", lambda path: state)
+    rows = [line for line in report.unfinished_lines(tmp_path, settings) if "SR baseline" in line]
+    assert rows == ["| SR baseline, action `delta_v` | 100 of 1,000 | 0.33 (complexity 85) | 0.5 h | 3.0 h |",
+                    "| SR baseline, action `delta_g` | not started | | | |",
+                    "| SR baseline, action `delta_h` | not started | | | |"]
+
+
 def _sigterm_is_default() -> bool:
     import signal
 
