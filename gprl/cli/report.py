@@ -394,7 +394,10 @@ def _exploitation_rows(directory: Path, from_complexity: float) -> list[str]:
             chosen = chosen[chosen["complexity"] >= from_complexity]
         if len(chosen):
             what = "NN policy" if method == "NN" else f"{method}, median from complexity {from_complexity:g}"
-            rows.append(f"| real − model penalty on the training starts of {run} (the model's error as the policy "
+            if method == "GPRL" and record.get("gprl_finished") is False:
+                what += f" (the unfinished run at generation {record.get('gprl_generation')})"
+            starts = record.get("starts_label") or f"the training starts of {run}"
+            rows.append(f"| real − model penalty on {starts} (the model's error as the policy "
                         f"meets it): {what} | {chosen['gap'].median():+.3g} | — |")
     return rows
 

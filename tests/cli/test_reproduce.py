@@ -307,6 +307,13 @@ def test_the_model_error_each_policy_meets_is_reported_per_method_from_the_paper
     assert rows[0].endswith("NN policy | +0.07 | — |")
     assert rows[1].endswith("GPRL, median from complexity 13 | +0.09 | — |")
     assert rows[2].endswith("SR, median from complexity 13 | -0.01 | — |")
+    # the IB: measured from the held-out branch points, on an unfinished run's latest checkpoint
+    ib = {"run": "industrial-benchmark/run-seed0", "policies": policies[:3], "gprl_finished": False,
+          "gprl_generation": 225, "starts_label": "held-out real IB branch points"}
+    (tmp_path / "model_exploitation.json").write_text(json.dumps(ib))
+    nn, gprl = _exploitation_rows(tmp_path, 13)
+    assert "on held-out real IB branch points (the model's error" in nn
+    assert gprl.endswith("GPRL, median from complexity 13 (the unfinished run at generation 225) | +0.08 | — |")
 
 
 def test_on_the_true_dynamics_every_policy_meets_no_model_error_on_its_own_training_starts(tmp_path, monkeypatch):
