@@ -160,7 +160,7 @@ def benchmark_section(directory: Path) -> str:
     lines = [f"## {benchmark.id}", "", _settings_table(settings, len(runs)), "", *_mixed_starts_lines(runs, settings),
              *unfinished_lines(directory, settings)]
     if fronts.empty:
-        return "\n".join([*lines, "No finished run yet.", "", *_baseline_lines(benchmark, nn)])
+        return "\n".join([*lines, "No finished run yet.", "", *_baseline_lines(benchmark, nn, directory)])
     model = squashed(fronts, "model_penalty")
     model.to_csv(directory / "model_fronts.csv", index=False)
     real = pd.concat([squashed(fronts, f"real_penalty_{protocol}").assign(start_states=protocol, method="GPRL")
@@ -402,9 +402,10 @@ def _exploitation_rows(directory: Path, from_complexity: float) -> list[str]:
     return rows
 
 
-def _baseline_lines(benchmark: Any, nn: dict[str, Any] | None) -> list[str]:
+def _baseline_lines(benchmark: Any, nn: dict[str, Any] | None, directory: Path) -> list[str]:
     """The NN policy's numbers while no GPRL run has finished (its training takes minutes, a
-    paper-scale search days), so a reader sees the bar the runs will be held to."""
+    paper-scale search days), so a reader sees the bar the runs will be held to; with the
+    model error measured so far (an unfinished run's checkpoint, ``model_exploitation.json``)."""
     if nn is None:
         return []
     paper = benchmark.paper_numbers
@@ -413,7 +414,7 @@ def _baseline_lines(benchmark: Any, nn: dict[str, Any] | None) -> list[str]:
             f"| NN policy, complexity of its equation | {nn['complexity']:g} | {paper.get('nn_policy_complexity', '—')} |"]
     rows += [f"| real penalty, {protocol} starts: NN policy | {penalty:.4g} | — |"
              for protocol, penalty in nn_real(nn).items()]
-    return [*rows, ""]
+    return [*rows, *_exploitation_rows(directory, 11), ""]
 
 
 def _levels_where_better(gprl: pd.DataFrame, sr: pd.DataFrame) -> str:

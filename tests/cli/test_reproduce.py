@@ -175,6 +175,13 @@ def test_before_any_run_finishes_the_report_shows_the_trained_nn_policy_against_
     assert "| NN policy, model penalty | 28.83 | 27.1 |" in section  # ours beside the paper's
     assert "| NN policy, complexity of its equation | 2481 | 2471 |" in section
     assert "| real penalty, data starts: NN policy | 29.45 | — |" in section
+    # the model error measured on an unfinished run's checkpoint, beside the NN policy's
+    policies = [{"method": "NN", "complexity": 2481, "gap": 0.07}, {"method": "GPRL", "complexity": 13, "gap": 0.08}]
+    (directory / "model_exploitation.json").write_text(json.dumps(
+        {"run": "cart-pole/run-seed0", "policies": policies, "gprl_finished": False, "gprl_generation": 40}))
+    section = benchmark_section(directory)
+    assert "NN policy | +0.07 | — |" in section and "(the unfinished run at generation 40) | +0.08 | — |" in section
+    (directory / "model_exploitation.json").unlink()
     (directory / "baselines" / "nn_policy.json").unlink()
     assert "NN policy" not in benchmark_section(directory)
 
