@@ -78,7 +78,8 @@ DIFFERENCES = """## Where this reproduction differs from the paper, and why
   scores every policy on the real plant from exactly the start states its model penalty was
   computed on; the rows "real − model penalty on the training starts" give the model's error
   as each policy meets it. (The IB's hidden state is not in a data window, so there both the
-  plant and the model start from the held-out real branch points, the model from their windows.) Where the NN policy's is no larger than GPRL's, there is nothing
+  plant and the model start from the held-out real branch points, the model from their
+  windows.) Where the NN policy's is no larger than GPRL's, there is nothing
   for simpler equations to gain, and the policy with the best model penalty stays the best
   on the real plant: the measured reason where GPRL does not match the NN policy.
 """
