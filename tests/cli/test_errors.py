@@ -61,10 +61,14 @@ def test_a_limit_can_be_raised_for_a_real_need(tmp_path, capsys, monkeypatch) ->
 
 
 def test_operating_system_errors_are_one_line_with_the_path(tmp_path, capsys) -> None:
-    (tmp_path / "front.json").mkdir()
-    assert main(["evaluate", str(tmp_path / "front.json"), "--no-progress"]) == 2
+    (tmp_path / "data.csv").mkdir()
+    assert main(["fit", str(tmp_path / "data.csv"), "--no-progress"]) == 2
     err = one_line_error(capsys)
-    assert "Is a directory" in err and str(tmp_path / "front.json") in err
+    assert "Is a directory" in err and str(tmp_path / "data.csv") in err
+    # a directory given to evaluate is read as a run directory, and one that is none is named
+    assert main(["evaluate", str(tmp_path / "data.csv"), "--no-progress"]) == 2
+    err = one_line_error(capsys)
+    assert "holds no config.json; is it a gprl run directory?" in err and str(tmp_path / "data.csv") in err
 
 
 def test_a_defect_is_one_line_and_its_traceback_shows_only_with_verbose(monkeypatch, capsys) -> None:
