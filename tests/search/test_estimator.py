@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
+from pathlib import Path
 
 import pytest
 
@@ -70,16 +72,35 @@ def test_killed_and_resumed_run_ends_with_the_uninterrupted_front(mountain_car, 
     assert resumed.history_["generation"].tolist() == list(range(7))
 
 
-def _stopped_at_generation_3(model, data, checkpoint) -> None:
-    GPRL(n_generations=6, seed=11, checkpoint_path=checkpoint, checkpoint_every=3,
+@pytest.fixture(scope="module")
+def stopped_at_generation_3(mountain_car, tmp_path_factory):
+    """A 6-generation search stopped after its checkpoint of generation 3 (checkpoint and cache
+    file), made once; each test resumes its own copy."""
+    model, data = mountain_car
+    directory = tmp_path_factory.mktemp("stopped")
+    GPRL(n_generations=6, seed=11, checkpoint_path=directory / "checkpoint.json", checkpoint_every=3,
          callbacks=[lambda record: record.generation == 3], **SMALL).fit(model, data)
+    return directory
 
 
-def test_the_cache_lives_beside_the_checkpoint_and_a_resume_without_it_ends_the_same(mountain_car, tmp_path):
+def _copy_of(stopped: Path, tmp_path: Path) -> Path:
+    for name in ("checkpoint.json", "checkpoint.cache.json"):
+        shutil.copy(stopped / name, tmp_path / name)
+    return tmp_path / "checkpoint.json"
+
+
+@pytest.fixture(scope="module")
+def resumed_with_its_cache(mountain_car, stopped_at_generation_3, tmp_path_factory):
+    model, data = mountain_car
+    checkpoint = _copy_of(stopped_at_generation_3, tmp_path_factory.mktemp("kept"))
+    return GPRL(n_generations=6, seed=11, checkpoint_path=checkpoint, **SMALL).fit(model, data, resume=True)
+
+
+def test_the_cache_lives_beside_the_checkpoint_and_a_resume_without_it_ends_the_same(
+        mountain_car, stopped_at_generation_3, tmp_path):
     model, data = mountain_car
     uninterrupted = GPRL(n_generations=6, seed=11, **SMALL).fit(model, data)
-    checkpoint = tmp_path / "checkpoint.json"
-    _stopped_at_generation_3(model, data, checkpoint)
+    checkpoint = _copy_of(stopped_at_generation_3, tmp_path)
     cache = json.loads((tmp_path / "checkpoint.cache.json").read_text())
     assert json.loads(checkpoint.read_text())["fitness_cache"]["entries"] == []
     assert cache["generation"] == 3 and len(cache["entries"]) > SMALL["population_size"]
@@ -98,12 +119,10 @@ def test_the_cache_lives_beside_the_checkpoint_and_a_resume_without_it_ends_the_
     (lambda state: state.__setitem__("search_parameters_sha256", "0" * 64), "of a search with other parameters"),
 ])
 def test_a_cache_file_that_does_not_belong_to_the_checkpoint_is_left_out_with_a_warning(
-        mountain_car, tmp_path, spoil, reason):
+        mountain_car, stopped_at_generation_3, resumed_with_its_cache, tmp_path, spoil, reason):
     model, data = mountain_car
-    checkpoint = tmp_path / "checkpoint.json"
-    _stopped_at_generation_3(model, data, checkpoint)
-    kept = GPRL(n_generations=6, seed=11, checkpoint_path=checkpoint, **SMALL).fit(model, data, resume=True)
-    _stopped_at_generation_3(model, data, checkpoint)
+    kept = resumed_with_its_cache
+    checkpoint = _copy_of(stopped_at_generation_3, tmp_path)
     cache_file = tmp_path / "checkpoint.cache.json"
     state = json.loads(cache_file.read_text())
     spoil(state)
