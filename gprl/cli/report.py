@@ -221,12 +221,13 @@ def unfinished_lines(directory: Path, settings: ExperimentSettings) -> list[str]
         except (ValueError, KeyError, TypeError, IndexError) as error:
             rows.append(f"| {name} | checkpoint not readable ({str(error)[:80]}) | | | |")
             continue
-        left = f"{max(n_generations - generation, 0) * float(np.mean(recent)) / 3600:.1f} h" if recent else "—"
+        # the median: a generation that spanned a pause (a stopped process, a suspended laptop) is not the pace
+        left = f"{max(n_generations - generation, 0) * float(np.median(recent)) / 3600:.1f} h" if recent else "—"
         rows.append(f"| {name} | {generation:,} of {n_generations:,} | {best:.4g} (complexity {level:g}) | "
                     f"{hours:.1f} h | {left} |")
     if not rows:
         return []
-    return ["Unfinished searches (they resume from these checkpoints; the time left is at the pace of their "
+    return ["Unfinished searches (they resume from these checkpoints; the time left is at the median pace of their "
             f"last {RECENT_GENERATIONS} generations here):", "",
             "| search | generation | best penalty so far (model; SR: regression error) | search time | time left |",
             "|---|---|---|---|---|", *rows, ""]

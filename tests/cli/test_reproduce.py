@@ -195,10 +195,11 @@ def test_an_unfinished_search_reports_its_time_left_at_the_pace_of_its_last_gene
     (tmp_path / "run-seed0" / "checkpoint.json").write_text("{}")
     slow_start = [{"seconds": 100.0, "best_fitness": -30.0, "best_complexity": 9.0}] * 50
     recent = [{"seconds": 9.0, "best_fitness": -28.9, "best_complexity": 65.0}] * report.RECENT_GENERATIONS
+    recent[5] = {**recent[5], "seconds": 600.0}  # a generation that spanned a pause of ten minutes
     state = {"generation": 200, "seconds_elapsed": 7200.0, "records": slow_start + recent}
     monkeypatch.setattr(report, "read_checkpoint", lambda path: state)
     [row] = [line for line in report.unfinished_lines(tmp_path, settings) if "run-seed0" in line]
-    # 800 generations to go at the last generations' 9 s, not at the slow start's pace
+    # 800 generations to go at the last generations' 9 s, not at the slow start's pace nor the pause's
     assert row == "| run-seed0 | 200 of 1,000 | 28.9 (complexity 65) | 2.0 h | 2.0 h |"
 
 
