@@ -143,6 +143,24 @@ def open_loop_rmse(model: Any, windows: np.ndarray, real: np.ndarray, actions: n
     } | {f"rmse_{name}_mean": float(np.sqrt(np.mean(errors[:, :, index] ** 2))) for name, index in (("c", C), ("f", F))}
 
 
+def branch_point_costs(model: Any, policies: Sequence[Any], n_starts: int, horizon: int, *, seed: int,
+                       workers: int | None = None) -> tuple[np.ndarray, np.ndarray, list[Any]]:
+    """Mean cost per step of each policy on the model and on the real IB from the same ``n_starts``
+    branch points (drawn from ``seed``, as ``gprl.evaluate`` draws its IB starts): the plant from
+    its full state and RNG, the model from the points' observation windows.
+
+    Returns:
+        The model's costs, the real ones, and the branch points.
+    """
+    draw_starts = functools.partial(industrial_benchmark_starts, n_starts, history=int(model.history),
+                                    rng=np.random.default_rng(seed))
+    starts = copy.deepcopy(draw_starts)()  # a copy: the real rollouts draw the same starts again
+    windows = np.stack([start.snapshot.window for start in starts])
+    real = -np.array([values.mean() for values in
+                      rollout_industrial_benchmark_many(policies, draw_starts, horizon, workers=workers)])
+    return model_costs(model, [_fresh(policy) for policy in policies], windows, horizon), real, starts
+
+
 def policy_agreement(model: Any, normalization: Any, *, n_starts: int = 50, horizon: int = 100, n_grow: int = 24,
                      seed: int = 0, workers: int | None = None) -> tuple[pd.DataFrame, dict[str, float]]:
     """Model against real IB costs of :func:`diverse_policies` from ``n_starts`` fresh branch points.
@@ -154,16 +172,10 @@ def policy_agreement(model: Any, normalization: Any, *, n_starts: int = 50, hori
     from scipy.stats import spearmanr
 
     history = int(model.history)
-    draw_starts = functools.partial(industrial_benchmark_starts, n_starts, history=history,
-                                    rng=np.random.default_rng(seed + 7_000))
-    starts = copy.deepcopy(draw_starts)()  # a copy: the real rollouts draw the same starts again
-    windows = np.stack([start.snapshot.window for start in starts])
     named = diverse_policies(normalization, n_starts=n_starts, horizon=horizon, n_grow=n_grow, seed=seed,
                              history=history)
     policies = [item.policy for item in named]
-    real = -np.array([values.mean() for values in
-                      rollout_industrial_benchmark_many(policies, draw_starts, horizon, workers=workers)])
-    on_model = model_costs(model, [_fresh(policy) for policy in policies], windows, horizon)
+    on_model, real, starts = branch_point_costs(model, policies, n_starts, horizon, seed=seed + 7_000, workers=workers)
     table = pd.DataFrame({
         "kind": [item.kind for item in named],
         "expression": [str(policy) for policy in policies],
@@ -172,6 +184,7 @@ def policy_agreement(model: Any, normalization: Any, *, n_starts: int = 50, hori
     })
     table["relative_error"] = (table["model_cost"] - table["real_cost"]).abs() / table["real_cost"].abs()
     actions = np.random.default_rng(seed + 8_000).uniform(-1.0, 1.0, size=(n_starts, horizon, 3))
+    windows = np.stack([start.snapshot.window for start in starts])  # before the trajectories step from them
     trajectories = industrial_benchmark_trajectories(starts, actions)
     summary = {
         "n_policies": len(table),
