@@ -31,6 +31,7 @@ from sklearn.utils.validation import check_is_fitted, validate_data
 from gprl.expressions.names import is_valid_variable_name
 from gprl.front import FrontEntry
 from gprl.policy import Policy
+from gprl.regression.data_change import adopt_rounded_data
 from gprl.regression.fitness import RegressionError
 from gprl.search.checkpoint import read_checkpoint, search_parameters
 from gprl.search.estimator import GPRL
@@ -236,6 +237,12 @@ class RegressionRun(SearchRun):
     def checkpoint_parameters(self) -> dict[str, Any]:
         """The engine's settings and the regression's: metric, bounds, chunking and a digest of the data."""
         return search_parameters({**self.search.get_params(), "regression": self._regression})
+
+    def restore(self, state: Mapping[str, Any]) -> None:
+        """Continue from a checkpoint, also one written on these data as rounded by another CPU
+        (see :mod:`gprl.regression.data_change`)."""
+        super().restore(adopt_rounded_data(state, self.checkpoint_parameters(), self.fitness, self.primitive_set,
+                                           str(self.search.checkpoint_path)))
 
     def _check_inputs(self) -> np.ndarray:
         """Rows that auto-cancellation must keep every prediction unchanged on."""

@@ -118,7 +118,28 @@ def test_a_checkpoint_resumes_only_on_the_data_and_settings_it_was_written_with(
     X, y = linear_law
     settings = {**SMALL, "n_generations": 2, "checkpoint_path": str(tmp_path / "sr.json"), "resume": True}
     gprl.SymbolicRegressor(**settings).fit(X, y)
-    with pytest.raises(ValueError, match=r"is of a search with regression\.data_sha256="):
+    with pytest.raises(ValueError, match=r"is of a regression on other data: its hall of fame scores up to"):
         gprl.SymbolicRegressor(**settings).fit(X, y + 1.0)
     with pytest.raises(ValueError, match=r"is of a search with regression\.metric=rmse, not mae"):
         gprl.SymbolicRegressor(**settings, metric="mae").fit(X, y)
+
+
+def test_a_checkpoint_resumes_on_its_data_as_another_cpu_rounds_them(linear_law, tmp_path, caplog):
+    """D̂ computed again on another CPU differs in the last bits; the search goes on, and its
+    next checkpoint records the new data's digest."""
+    import json
+
+    X, y = linear_law
+    path = tmp_path / "sr.json"
+    settings = {**SMALL, "n_generations": 2, "checkpoint_path": str(path), "resume": True}
+    gprl.SymbolicRegressor(**settings).fit(X, y)
+    written = json.loads(path.read_text())["search_parameters"]["regression"]["data_sha256"]
+    rounded = y * (1.0 + 1e-12 * np.sign(np.sin(np.arange(len(y)))))
+
+    with caplog.at_level("WARNING", logger="gprl.regression.data_change"):
+        gprl.SymbolicRegressor(**{**settings, "n_generations": 3}).fit(X, rounded)
+
+    assert "scores the same on them within" in caplog.text
+    state = json.loads(path.read_text())
+    assert state["generation"] == 3
+    assert state["search_parameters"]["regression"]["data_sha256"] not in (None, written)
