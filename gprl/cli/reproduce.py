@@ -23,7 +23,7 @@ import os
 import shutil
 import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
@@ -220,7 +220,11 @@ def _run_one(job: tuple[dict[str, Any], str, str | None]) -> str:
 
 def _map(tasks: list[tuple[Any, Any]], workers: int) -> None:
     """Each ``(function, job)`` of ``tasks``, in order: in this process for one worker (or one
-    task), else in spawned processes with their share of the cores each."""
+    task), else in spawned processes with their share of the cores each.
+
+    A task that fails in a worker is reported when it fails, not when the tasks before it
+    end (hours later for a paper-scale search); the others go on, and the first failure is
+    raised once all have stopped."""
     if workers == 1 or len(tasks) <= 1:
         for task in tasks:
             logger.info("done: %s", _call(task))
@@ -229,16 +233,34 @@ def _map(tasks: list[tuple[Any, Any]], workers: int) -> None:
     threads = max(1, (os.cpu_count() or 1) // workers)
     context = multiprocessing.get_context("spawn")
     others = set(multiprocessing.active_children())
+    failures: list[BaseException] = []
     with ProcessPoolExecutor(workers, mp_context=context, initializer=_limit_threads, initargs=(threads,)) as pool:
         try:
-            for directory in pool.map(_call, tasks):
-                logger.info("done: %s", directory)
+            futures = {pool.submit(_call, task): task for task in tasks}  # taken up in this order
+            for future in as_completed(futures):
+                error = future.exception()
+                if error is None:
+                    logger.info("done: %s", future.result())
+                    continue
+                failures.append(error)
+                logger.error("%s failed: %s (the other jobs go on; gprl reproduce reports this again when they "
+                             "stop)", _task_label(futures[future]), error)
         except KeyboardInterrupt:  # Ctrl-C or SIGTERM (gprl.cli.errors.Terminated)
             # Leaving the pool would wait for the searches still running to finish, hours
             # later; stopped now, they resume from their last checkpoints.
             _stop(set(multiprocessing.active_children()) - others)
             pool.shutdown(wait=False, cancel_futures=True)
             raise
+    if failures:
+        raise failures[0]
+
+
+def _task_label(task: tuple[Any, Any]) -> str:
+    """The directory a task writes (its job's second item), else the function's name."""
+    function, job = task
+    if isinstance(job, tuple) and len(job) > 1 and isinstance(job[1], str):
+        return job[1]
+    return getattr(function, "__name__", repr(function))
 
 
 def _stop(workers: set[Any], *, seconds: float = 30.0) -> None:
