@@ -36,7 +36,7 @@ import numpy as np
 import pandas as pd
 
 from gprl.atomic import write_json_atomically
-from gprl.cli.run_directory import INPUTS_FILE, RunLock, check_resume, record_inputs
+from gprl.cli.run_directory import INPUTS_FILE, RunLock, check_resume, record_data_values, record_inputs
 from gprl.data import Transitions, collect_transitions
 from gprl.envs.registry import Benchmark, get_benchmark
 from gprl.evaluation import evaluate
@@ -142,6 +142,8 @@ def _run_locked(settings: ExperimentSettings, directory: Path, benchmark: Any, s
     if not (directory / INPUTS_FILE).is_file():
         record_inputs(directory, data_path=None if data_path is None else Path(data_path),
                       model_path=None if model_path is None else Path(model_path))
+    else:
+        record_data_values(directory)  # a run recorded before gprl kept its data's values digest
     resume_search = resume and (directory / "checkpoint.json").is_file()  # killed before its first checkpoint: start it
     search = GPRL(
         **settings.search_options(),

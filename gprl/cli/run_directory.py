@@ -6,7 +6,8 @@
 * :func:`check_resume` -- ``--resume`` continues exactly the stored run: any requested setting
   that differs from ``config.json`` (other than how long to run) is refused by name, and so
   are ``--data``/``--model`` files whose contents differ from the ones the run was started
-  on (SHA-256 in ``OUT/inputs.json``).
+  on (SHA-256 in ``OUT/inputs.json``). A data file passes when its bytes or its values match:
+  Parquet bytes also record the writer's version, so a pyarrow upgrade alone changes them.
 * :func:`run_finished` -- whether a run wrote all its results.
 """
 
@@ -20,9 +21,13 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+import pandas as pd
+
 from gprl.atomic import write_json_atomically
 
-__all__ = ["RunLock", "check_resume", "content_digest", "record_inputs", "run_finished"]
+__all__ = ["RunLock", "check_resume", "content_digest", "record_inputs", "record_data_values", "run_finished",
+           "values_digest"]
 
 LOCK_FILE = ".gprl-run.lock"
 INPUTS_FILE = "inputs.json"
@@ -116,14 +121,50 @@ def content_digest(path: Path) -> str:
     return digest.hexdigest()
 
 
+def values_digest(path: Path) -> str:
+    """SHA-256 of a transitions file's gprl metadata, column names, dtypes and values: what the
+    data are, not how a library version wrote them (pyarrow 27 wrote other bytes for the same
+    table than 26.0.1, and a resume after that upgrade was refused)."""
+    from gprl.data.io import read_table
+
+    frame, metadata = read_table(path)
+    digest = hashlib.sha256(json.dumps(metadata, sort_keys=True).encode())
+    for name in frame.columns:
+        column = frame[name]
+        digest.update(f"\0{name}\0{column.dtype}\0".encode())
+        if pd.api.types.is_numeric_dtype(column.dtype) or pd.api.types.is_bool_dtype(column.dtype):
+            digest.update(np.ascontiguousarray(column.to_numpy()).tobytes())
+        else:  # object or string columns: their text, not the addresses of Python objects
+            digest.update("\0".join(map(str, column.tolist())).encode())
+    return digest.hexdigest()
+
+
 def record_inputs(directory: Path, *, data_path: Path | None = None, model_path: Path | None = None) -> None:
-    """Digests of the run's data and model as saved in the run directory, and of the files
-    given with ``--data`` and ``--model`` (a resume may name either copy)."""
-    digests = {"data": content_digest(directory / "data.parquet"), "model": content_digest(directory / "model")}
+    """Digests of the run's data (bytes and values) and model as saved in the run directory, and
+    of the files given with ``--data`` and ``--model`` (a resume may name either copy)."""
+    digests = {"data": content_digest(directory / "data.parquet"), "model": content_digest(directory / "model"),
+               "data_values": values_digest(directory / "data.parquet")}
     for label, given in (("data", data_path), ("model", model_path)):
         if given is not None:
             digests[f"given_{label}"] = content_digest(Path(given))
+    if data_path is not None:
+        digests["given_data_values"] = values_digest(Path(data_path))
     write_json_atomically(directory / INPUTS_FILE, digests)
+
+
+def record_data_values(directory: Path) -> bool:
+    """Add the values digest of the run's own data to an ``inputs.json`` written before gprl
+    recorded one, so that later resumes accept the same data written by another pyarrow.
+    The run's ``data.parquet`` is what the search runs on (a given file was checked by its
+    bytes before it was copied there). Returns whether the file was changed."""
+    inputs_file, data_file = directory / INPUTS_FILE, directory / "data.parquet"
+    if not inputs_file.is_file() or not data_file.is_file():
+        return False
+    stored = json.loads(inputs_file.read_text(encoding="utf-8"))
+    if "data_values" in stored:
+        return False
+    write_json_atomically(inputs_file, {**stored, "data_values": values_digest(data_file)})
+    return True
 
 
 def check_resume(directory: Path, requested: dict[str, Any], saved: dict[str, Any], *,
@@ -140,8 +181,16 @@ def check_resume(directory: Path, requested: dict[str, Any], saved: dict[str, An
     inputs_file = directory / INPUTS_FILE
     stored = json.loads(inputs_file.read_text(encoding="utf-8")) if inputs_file.is_file() else {}
     for label, given in (("data", data_path), ("model", model_path)):
-        if given is not None and label in stored and content_digest(Path(given)) not in (
-                stored[label], stored.get(f"given_{label}")):
+        if given is not None and label in stored and not _same_input(label, Path(given), stored):
             raise ValueError(f"--resume: --{label} {given} is not the {label} this run was started on "
                              f"({directory / ('data.parquet' if label == 'data' else 'model')}); leave --{label} out "
                              "to continue with the run's own.")
+
+
+def _same_input(label: str, given: Path, stored: dict[str, Any]) -> bool:
+    """Whether ``given`` holds the run's data or model: the same bytes, or for data the same
+    values (digests recorded since gprl kept them; older runs compare bytes only)."""
+    if content_digest(given) in (stored[label], stored.get(f"given_{label}")):
+        return True
+    recorded = [stored[key] for key in (f"{label}_values", f"given_{label}_values") if key in stored]
+    return label == "data" and bool(recorded) and values_digest(given) in recorded
