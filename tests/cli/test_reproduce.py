@@ -7,6 +7,7 @@ import shutil
 from pathlib import Path
 
 import pandas as pd
+import pytest
 
 from gprl.cli.main import main
 from gprl.cli.report import unfinished_lines
@@ -360,3 +361,20 @@ def test_the_true_dynamics_take_the_data_s_plant_and_refuse_data_of_another():
     own = dataclasses.replace(data, benchmark=None, env_kwargs={})  # a user's plant: no physics to step
     with pytest.raises(ValueError, match="--world-model mlp"):
         world_model_options("true-dynamics", own, {}, progress=False)
+
+
+def test_a_failed_worker_is_reported_when_it_fails_and_raised_once_the_others_end(caplog):
+    """Paper-scale searches run for hours: a baseline that fails at once must not wait for them
+    to be reported."""
+    import time
+
+    from gprl.cli.reproduce import _map
+
+    started = time.time()
+    tasks = [(time.sleep, 12.0), (int, "not a number")]  # a long search, then a job that fails at once
+    with caplog.at_level("ERROR", logger="gprl.cli.reproduce"), pytest.raises(ValueError, match="not a number"):
+        _map(tasks, workers=2)
+    failures = [record for record in caplog.records if "failed" in record.getMessage()]
+    assert len(failures) == 1 and "invalid literal" in failures[0].getMessage()
+    assert failures[0].created - started < 10.0  # reported before the long task ended
+    assert time.time() - started >= 12.0  # which was left to finish

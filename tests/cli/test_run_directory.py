@@ -150,3 +150,40 @@ def test_resume_accepts_the_data_file_the_run_was_started_on(tmp_path, capsys) -
     for given in (data, run / "data.parquet"):  # the file given, or the run's own copy of it
         assert main([*RUN, "--out", str(run), "--resume", "--data", str(given), "--n-generations", "2"]) == 0, \
             error_of(capsys)
+
+
+def test_resume_accepts_the_same_data_written_with_other_bytes_but_not_other_values(tmp_path, capsys) -> None:
+    """Parquet bytes also record the writer (pyarrow 27 wrote other bytes than 26.0.1 for the
+    same table): a resume compares the data's values too."""
+    import pyarrow.parquet as pq
+
+    data = tmp_path / "mc.parquet"
+    assert main(["collect", "mountain-car", "--n-transitions", "600", "--seed", "2", "--out", str(data),
+                 "--no-progress"]) == 0
+    run = tmp_path / "run"
+    assert main([*RUN, "--out", str(run), "--data", str(data), "--n-generations", "1"]) == 0
+    table = pq.read_table(data)
+    rewritten = tmp_path / "rewritten.parquet"
+    pq.write_table(table, rewritten, compression="zstd", row_group_size=100)  # same values, other bytes
+    assert rewritten.read_bytes() != data.read_bytes()
+    capsys.readouterr()
+    assert main([*RUN, "--out", str(run), "--resume", "--data", str(rewritten), "--n-generations", "2"]) == 0, \
+        error_of(capsys)
+
+    changed = tmp_path / "changed.parquet"
+    index = next(i for i, field in enumerate(table.schema) if str(field.type) == "double")  # a state, say
+    values = table.column(index).to_numpy().copy()
+    values[7] += 1e-9
+    pq.write_table(table.set_column(index, table.column_names[index], [values]), changed)
+    assert main([*RUN, "--out", str(run), "--resume", "--data", str(changed), "--n-generations", "3"]) == 2
+    assert "is not the data this run was started on" in error_of(capsys)
+
+
+def test_a_run_recorded_before_values_digests_gains_one_on_resume(finished, tmp_path) -> None:
+    run = copy_of(finished, tmp_path)
+    inputs = run / "inputs.json"
+    recorded = json.loads(inputs.read_text())
+    old = {key: value for key, value in recorded.items() if not key.endswith("_values")}
+    inputs.write_text(json.dumps(old))
+    assert main([*RUN, "--out", str(run), "--resume", "--n-generations", "3"]) == 0
+    assert json.loads(inputs.read_text())["data_values"] == recorded["data_values"]
