@@ -370,11 +370,11 @@ def test_a_failed_worker_is_reported_when_it_fails_and_raised_once_the_others_en
 
     from gprl.cli.reproduce import _map
 
-    started = time.time()
-    tasks = [(time.sleep, 12.0), (int, "not a number")]  # a long search, then a job that fails at once
-    with caplog.at_level("ERROR", logger="gprl.cli.reproduce"), pytest.raises(ValueError, match="not a number"):
+    tasks = [(time.sleep, 4.0), (int, "not a number")]  # a long search, then a job that fails at once
+    with caplog.at_level("INFO", logger="gprl.cli.reproduce"), pytest.raises(ValueError, match="not a number"):
         _map(tasks, workers=2)
-    failures = [record for record in caplog.records if "failed" in record.getMessage()]
-    assert len(failures) == 1 and "invalid literal" in failures[0].getMessage()
-    assert failures[0].created - started < 10.0  # reported before the long task ended
-    assert time.time() - started >= 12.0  # which was left to finish
+    messages = [record.getMessage() for record in caplog.records]
+    failed = [index for index, message in enumerate(messages) if "failed" in message]
+    done = [index for index, message in enumerate(messages) if message.startswith("done:")]
+    assert len(failed) == 1 and "invalid literal" in messages[failed[0]]
+    assert len(done) == 1 and failed[0] < done[0]  # reported before the long task ended, which was left to finish
