@@ -192,5 +192,7 @@ def _same_input(label: str, given: Path, stored: dict[str, Any]) -> bool:
     values (digests recorded since gprl kept them; older runs compare bytes only)."""
     if content_digest(given) in (stored[label], stored.get(f"given_{label}")):
         return True
-    recorded = [stored[key] for key in (f"{label}_values", f"given_{label}_values") if key in stored]
-    return label == "data" and bool(recorded) and values_digest(given) in recorded
+    if label != "data":
+        return False  # a model's weights are compared by their bytes only
+    recorded = {stored.get("data_values"), stored.get("given_data_values")} - {None}
+    return bool(recorded) and values_digest(given) in recorded

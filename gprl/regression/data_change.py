@@ -85,9 +85,9 @@ def _largest_difference(state: Mapping[str, Any], fitness: Any, primitive_set: A
     if not trees:
         return math.inf  # nothing to compare the data by
     errors, _ = fitness.errors(trees)
-    both = np.isfinite(stored) & np.isfinite(errors)
-    if (np.isfinite(stored) != np.isfinite(errors)).any():
+    finite = np.isfinite(stored)
+    if (finite != np.isfinite(errors)).any():
         return math.inf
-    if not both.any():
+    if not finite.any():
         return 0.0
-    return float(np.max(np.abs(errors[both] - stored[both]) / np.maximum(np.abs(stored[both]), 1e-300)))
+    return float(np.max(np.abs(errors[finite] - stored[finite]) / np.maximum(np.abs(stored[finite]), 1e-300)))
